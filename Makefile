@@ -1,0 +1,31 @@
+# One virtual environment per clone (.venv), created on first use.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# The pinned CPU build of torch (on this lab's disk; downloaded elsewhere).
+# Override e.g. `make TORCH_SPEC="torch==2.13.0 --index-url ..."` or TORCH_SPEC= to keep yours.
+TORCH_SPEC ?= torch==2.13.0
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q $(TORCH_SPEC)
+	$(BIN)/pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/avid-rl
+
+test: $(STAMP)
+	$(BIN)/ruff check avid_rl tests benchmarks launch
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache

@@ -1,0 +1,18 @@
+"""avid_rl: AVID (Smith et al., RSS 2020) as TorchRL components with Hydra configs.
+
+Importing the package fixes two environment facts before anything touches MuJoCo:
+headless EGL rendering by default, and torch imported before ``dm_control.composer``
+(the other order has segfaulted on some machines).
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ["MUJOCO_GL"] == "egl":
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import torch  # noqa: E402,F401  (import order matters, see docstring)
+import tensordict  # noqa: E402,F401
+import torchrl  # noqa: E402,F401
+
+__version__ = "0.1.0"

@@ -1,0 +1,22 @@
+"""TensorDict keys: the one contract between avid_rl components.
+
+Every producer and consumer imports its key names from here. ``docs/keys.md``
+explains each one. Entries under ``STATE`` are privileged simulator state, read only
+by oracles and evaluation, never by learned components.
+"""
+
+PIXELS = "pixels"  # uint8 [..., H, W, 3], the camera image
+ACTION = "action"  # float32 [..., 4]: (dx, dy, dz, grip) in [-1, 1]
+LATENT = "latent"  # float32 [..., D], encoder mean (or sample) of PIXELS
+REWARD = "reward"  # float32 [..., 1]
+STAGE = "stage"  # int64 [..., 1]: highest stage reached so far (0 = none)
+STATE = "state"  # sub-tensordict of privileged simulator state
+PREDICATES = ("state", "predicates")  # bool [..., S]: stage i's predicate holds now
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+
+# Stored-dataset frame keys (flat frames [N]; see avid_rl.data.storage)
+EPISODE = "episode"  # int64 [N]: trajectory id (TorchRL SliceSampler traj_key)
+STEP = "step"  # int64 [N]: time step inside its episode
+INSTRUCTION = "instruction"  # int64 [N]: stage i if this frame is stage i's instruction frame, else -1
