@@ -11,8 +11,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import torch  # noqa: E402,F401  (import order matters, see docstring)
+# torch before dm_control (see docstring); isort order is fine here.
 import tensordict  # noqa: E402,F401
+import torch  # noqa: E402,F401
 import torchrl  # noqa: E402,F401
 
 __version__ = "0.1.0"

@@ -19,4 +19,6 @@ TRUNCATED = "truncated"
 # Stored-dataset frame keys (flat frames [N]; see avid_rl.data.storage)
 EPISODE = "episode"  # int64 [N]: trajectory id (TorchRL SliceSampler traj_key)
 STEP = "step"  # int64 [N]: time step inside its episode
-INSTRUCTION = "instruction"  # int64 [N]: stage i if this frame is stage i's instruction frame, else -1
+INSTRUCTION = (
+    "instruction"  # int64 [N]: stage i if this frame is stage i's instruction frame, else -1
+)

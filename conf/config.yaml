@@ -15,6 +15,7 @@ defaults:
   - preset: quick
 
 seed: 0
+job: main  # or one phase: see avid_rl.pipeline.JOBS
 device: cpu
 # Artefacts of each phase are cached under here by a hash of the config they depend on,
 # so a rerun (or another run sharing a phase) reuses them instead of recomputing.
@@ -28,6 +29,19 @@ env:
   workspace:
     low: [-0.30, 0.30, 0.03]
     high: [0.30, 0.85, 0.45]
+
+# Data budgets (episodes of `steps` actions each; an episode holds steps + 1 frames).
+# The preset sets these; the paper's own budgets live in the task config (task.budget).
+data:
+  scripted_noise: 0.3
+  human_demos: {episodes: 10, steps: "${task.demo_steps}"}
+  human_random: {episodes: 5, steps: 30}
+  robot_random:
+    episodes: 50
+    steps: 30
+    setting_changes: ${task.budget.setting_changes}
+    settings: []  # empty: cycle through every setting of the task
+  robot_demos: {episodes: 10, steps: "${task.demo_steps}"}
 
 hydra:
   run:

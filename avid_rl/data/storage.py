@@ -69,7 +69,9 @@ def load_frames(path: str | os.PathLike) -> tuple[TensorDict, dict[str, Any]]:
     """Load a dataset written by :func:`save_frames` (memory-mapped, nothing copied)."""
     path = Path(path)
     if not (path / FRAMES_DIR).is_dir() or not (path / META_FILE).is_file():
-        raise FileNotFoundError(f"no frame dataset at {str(path)!r} (expected frames/ and meta.json)")
+        raise FileNotFoundError(
+            f"no frame dataset at {str(path)!r} (expected frames/ and meta.json)"
+        )
     frames = TensorDict.load_memmap(path / FRAMES_DIR)
     meta = json.loads((path / META_FILE).read_text())
     return frames, meta
@@ -101,16 +103,23 @@ class FrameDataset:
     def extend(self, more: TensorDict) -> None:
         """Append frames; episode ids of ``more`` are shifted to stay unique."""
         if len(self) and more.shape[0]:
-            offset = int(self.frames.get(keys.EPISODE).max()) + 1 - int(more.get(keys.EPISODE).min())
+            offset = (
+                int(self.frames.get(keys.EPISODE).max()) + 1 - int(more.get(keys.EPISODE).min())
+            )
             more = more.clone()
             more.set(keys.EPISODE, more.get(keys.EPISODE) + offset)
-        self.frames = torch.cat([self.frames.to_tensordict(), more.select(*self.frames.keys(True, True))])
+        self.frames = torch.cat(
+            [self.frames.to_tensordict(), more.select(*self.frames.keys(True, True))]
+        )
 
-    def sequence_buffer(self, slice_len: int, batch_size: int, generator: torch.Generator | None = None
-                        ) -> ReplayBuffer:
-        """A TorchRL replay buffer sampling ``batch_size // slice_len`` slices of ``slice_len`` frames."""
+    def sequence_buffer(
+        self, slice_len: int, batch_size: int, generator: torch.Generator | None = None
+    ) -> ReplayBuffer:
+        """TorchRL buffer drawing ``batch_size // slice_len`` slices of ``slice_len`` frames."""
         storage = LazyTensorStorage(len(self))
         sampler = SliceSampler(slice_len=slice_len, traj_key=keys.EPISODE, strict_length=True)
-        rb = ReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size, generator=generator)
+        rb = ReplayBuffer(
+            storage=storage, sampler=sampler, batch_size=batch_size, generator=generator
+        )
         rb.extend(self.frames.to_tensordict())
         return rb

@@ -1,3 +1,13 @@
 name: cup_retrieval
 num_stages: 5
 drawer_open_distance: 0.12
+demo_steps: 80
+budget:
+  human_demos: 20          # 600 demo images
+  human_random_images: 300
+  human_random_episodes: 10   # x 31 frames ~ 300 images
+  pretraining_images: 7500
+  robot_random_episodes: 232  # x 31 frames ~ 7200 = 7500 - 300
+  setting_changes: 11
+  online_images: 1740
+  key_presses: 126

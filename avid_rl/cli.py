@@ -1,0 +1,39 @@
+"""``avid-rl``: the Hydra entry point of the main job and its sub-jobs.
+
+``avid-rl`` with no overrides runs the whole pipeline on the coffee task at the ``quick``
+preset. ``job=<name>`` runs one phase (see :data:`avid_rl.pipeline.JOBS`), e.g.
+``avid-rl job=collect task=cup_retrieval preset=paper``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+
+def config_dir() -> str:
+    """The Hydra config folder: ``conf/`` in a checkout, ``avid_rl/conf`` when installed."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "conf", here.parent / "conf"):
+        if (candidate / "config.yaml").is_file():
+            return str(candidate)
+    raise FileNotFoundError(f"avid_rl config folder not found next to {here}")
+
+
+@hydra.main(config_path=config_dir(), config_name="config", version_base="1.3")
+def _app(cfg: DictConfig) -> None:
+    from avid_rl.pipeline import run_job
+
+    run_job(cfg)
+
+
+def main() -> None:
+    """Console script ``avid-rl``."""
+    _app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

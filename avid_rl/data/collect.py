@@ -1,0 +1,267 @@
+"""Recording the four datasets AVID needs, as frame datasets on disk.
+
+- ``human_demos``: scripted human demonstrations (the demo videos), with instruction frames;
+- ``human_random``: the human moving around without doing the task (CycleGAN data);
+- ``robot_random``: random robot actions, cycling through the task's settings (the paper's
+  human interventions between random segments);
+- ``robot_demos``: scripted robot demonstrations *with actions* (the BC/BCO comparisons).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from tqdm.auto import tqdm
+
+from avid_rl import keys
+from avid_rl.data.preview import save_previews
+from avid_rl.data.storage import check_writable, save_frames
+from avid_rl.envs.avid_env import AvidEnv, make_env
+
+DATASETS = ("human_demos", "human_random", "robot_random", "robot_demos")
+
+Policy = Callable[[AvidEnv], np.ndarray]
+
+
+class SmoothRandomPolicy:
+    """Temporally correlated random actions (an AR(1) process clipped to [-1, 1]).
+
+    Uniform i.i.d. actions make the end effector jitter in place; correlated ones wander
+    over the workspace, which is what random pretraining data needs to cover.
+    """
+
+    def __init__(self, rng: np.random.Generator, correlation: float = 0.8, scale: float = 1.0):
+        if not 0.0 <= correlation < 1.0:
+            raise ValueError(f"correlation must be in [0, 1), got {correlation}")
+        self.rng, self.correlation, self.scale = rng, correlation, scale
+        self._action = np.zeros(4)
+
+    def reset(self, env: AvidEnv) -> None:
+        self._action = self.rng.uniform(-1, 1, size=4)
+
+    def __call__(self, env: AvidEnv) -> np.ndarray:
+        noise = self.rng.normal(0.0, self.scale, size=4)
+        c = self.correlation
+        self._action = c * self._action + np.sqrt(1 - c * c) * noise
+        return np.clip(self._action, -1.0, 1.0).astype(np.float32)
+
+
+class ScriptedPolicy:
+    """Adapter from :class:`avid_rl.sim.scripted.ScriptedController` to a collection policy."""
+
+    def __init__(self, task: str, embodiment: str, rng: np.random.Generator, noise: float):
+        from avid_rl.sim.scripted import ScriptedController
+
+        self.controller = ScriptedController(task, embodiment, rng, noise=noise)
+
+    def reset(self, env: AvidEnv) -> None:
+        self.controller.reset(env.composer_env)
+
+    def __call__(self, env: AvidEnv) -> np.ndarray:
+        return np.asarray(self.controller.act(env.last_timestep), dtype=np.float32)
+
+
+def record_episode(
+    env: AvidEnv,
+    policy: Any,
+    num_steps: int,
+    seed: int,
+    stop_on_success: bool = False,
+    record_actions: bool = True,
+) -> TensorDict:
+    """Roll ``policy`` for ``num_steps`` actions and return its ``num_steps + 1`` frames.
+
+    Frame ``t`` holds the observation at ``t`` and the action taken there. The frame at
+    which ``stage`` first reaches ``i`` is marked ``instruction = i`` (frame 0 is 0), which
+    for scripted demos is the paper's user-picked instruction time step.
+    """
+    env.set_seed(seed)
+    td = env.reset()
+    policy.reset(env)
+    obs, actions = [td.exclude(keys.DONE, keys.TERMINATED, keys.TRUNCATED)], []
+    for _ in range(num_steps):
+        action = torch.from_numpy(policy(env))
+        td.set(keys.ACTION, action)
+        td = env.step(td).get("next")
+        actions.append(action)
+        obs.append(td.exclude(keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED))
+        if stop_on_success and int(td.get(keys.STAGE)) >= env.num_stages:
+            break
+    frames = torch.stack(obs).to_tensordict()
+    n = frames.shape[0]
+    action = torch.zeros(n, 4)
+    if record_actions and actions:
+        action[: n - 1] = torch.stack(actions)
+    stage = frames.get(keys.STAGE).reshape(n)
+    instruction = torch.full((n,), -1, dtype=torch.int64)
+    instruction[0] = 0
+    for i in range(1, env.num_stages + 1):
+        hit = torch.nonzero(stage >= i).flatten()
+        if hit.numel():
+            instruction[hit[0]] = i
+    frames.set(keys.STAGE, stage)
+    frames.set(keys.ACTION, action)
+    frames.set(keys.STEP, torch.arange(n))
+    frames.set(keys.INSTRUCTION, instruction)
+    return frames
+
+
+@dataclass
+class CollectionResult:
+    """A collected dataset's path and its headline numbers."""
+
+    path: Path
+    frames: int
+    episodes: int
+    images_per_s: float
+    success_rate: float | None = None
+
+
+def _collect(
+    name: str,
+    envs: Sequence[AvidEnv],
+    make_policy: Callable[[int], Any],
+    num_episodes: int,
+    num_steps: int,
+    seed: int,
+    out_dir: Path,
+    meta: dict[str, Any],
+    demos: bool = False,
+) -> CollectionResult:
+    """Record ``num_episodes`` episodes (env ``e % len(envs)``-th segment) and save them."""
+    episodes, attempts, frames_total = [], 0, 0
+    start = time.perf_counter()
+    seeds = []
+    bar = tqdm(total=num_episodes, desc=f"collect {name}", unit="ep", leave=False)
+    segment = max(1, -(-num_episodes // len(envs)))  # ceil: equal segments per setting
+    while len(episodes) < num_episodes:
+        if attempts >= 3 * num_episodes + 10:
+            raise RuntimeError(
+                f"{name}: only {len(episodes)} of {num_episodes} scripted demos succeeded in "
+                f"{attempts} attempts; the task or controller is broken"
+            )
+        env = envs[min(len(episodes) // segment, len(envs) - 1)]
+        episode_seed = seed + attempts
+        attempts += 1
+        ep = record_episode(
+            env,
+            make_policy(episode_seed),
+            num_steps,
+            episode_seed,
+            stop_on_success=demos,
+            record_actions=name != "human_demos",
+        )
+        if demos and int(ep.get(keys.STAGE)[-1]) < env.num_stages:
+            continue  # a failed demo is discarded, as a person would
+        ep.set(keys.EPISODE, torch.full((ep.shape[0],), len(episodes), dtype=torch.int64))
+        episodes.append(ep)
+        seeds.append(episode_seed)
+        frames_total += ep.shape[0]
+        bar.update(1)
+        bar.set_postfix(images=frames_total)
+    bar.close()
+    elapsed = time.perf_counter() - start
+    frames = torch.cat(episodes)
+    success = len(episodes) / attempts if demos else None
+    meta = {
+        **meta,
+        "dataset": name,
+        "episodes": len(episodes),
+        "frames": frames.shape[0],
+        "episode_seeds": seeds,
+        "settings": [env.setting for env in envs],
+        "attempts": attempts,
+        "success_rate": success,
+        "images_per_s": frames.shape[0] / elapsed,
+        "wall_time_s": elapsed,
+    }
+    path = save_frames(out_dir / name, frames, meta)
+    save_previews(frames, path, title=name)
+    return CollectionResult(
+        path, frames.shape[0], len(episodes), frames.shape[0] / elapsed, success
+    )
+
+
+def collect_all(
+    cfg: DictConfig, out_dir: str | Path, which: Sequence[str] = DATASETS
+) -> dict[str, CollectionResult]:
+    """Collect the datasets named in ``which`` with the budgets in ``cfg.data``.
+
+    Every dataset is validated (names, budgets, output folder) before any is recorded, so
+    bad input fails before anything is half-written.
+    """
+    out_dir = check_writable(out_dir)
+    unknown = sorted(set(which) - set(DATASETS))
+    if unknown:
+        raise ValueError(f"unknown dataset(s) {unknown}; choose from {list(DATASETS)}")
+    data = cfg.data
+    from avid_rl.sim import settings_for
+
+    valid = settings_for(cfg.task.name)
+    settings = list(data.robot_random.settings) or valid
+    bad = [s for s in settings if s not in valid]
+    if bad:
+        raise ValueError(f"unknown setting(s) {bad} for task {cfg.task.name!r}; valid: {valid}")
+    for name in which:
+        for field in ("episodes", "steps"):
+            if int(data[name][field]) <= 0:
+                raise ValueError(f"data.{name}.{field} must be positive, got {data[name][field]}")
+    meta = {"config": OmegaConf.to_container(cfg, resolve=True), "seed": int(cfg.seed)}
+    base = int(cfg.seed) * 1_000_003
+    results = {}
+    noise = float(data.scripted_noise)
+    for offset, name in enumerate(which):
+        seed = base + 100_000 * (offset + 1)
+        d = data[name]
+        if name in ("human_demos", "robot_demos"):
+            embodiment = name.split("_")[0]
+            envs = [make_env(cfg, embodiment)]
+            results[name] = _collect(
+                name,
+                envs,
+                lambda s, e=embodiment: ScriptedPolicy(
+                    cfg.task.name, e, np.random.default_rng(s), noise
+                ),
+                int(d.episodes),
+                int(d.steps),
+                seed,
+                out_dir,
+                meta,
+                demos=True,
+            )
+        elif name == "human_random":
+            envs = [make_env(cfg, "human")]
+            results[name] = _collect(
+                name,
+                envs,
+                lambda s: SmoothRandomPolicy(np.random.default_rng(s)),
+                int(d.episodes),
+                int(d.steps),
+                seed,
+                out_dir,
+                meta,
+            )
+        else:
+            # the person changes the setting n times: n + 1 segments, cycling the settings
+            segments = [settings[i % len(settings)] for i in range(int(d.setting_changes) + 1)]
+            built = {s: make_env(cfg, "robot", setting=s) for s in dict.fromkeys(segments)}
+            envs = [built[s] for s in segments]
+            results[name] = _collect(
+                name,
+                envs,
+                lambda s: SmoothRandomPolicy(np.random.default_rng(s)),
+                int(d.episodes),
+                int(d.steps),
+                seed,
+                out_dir,
+                meta,
+            )
+    return results
