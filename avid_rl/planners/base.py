@@ -1,0 +1,58 @@
+"""Shared policy plumbing for the latent planners: TensorDict in, ``action`` out."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from avid_rl import keys
+
+RewardFn = Callable[[torch.Tensor], torch.Tensor]  # latents [..., D] -> rewards [...]
+DoneFn = Callable[[torch.Tensor], torch.Tensor]  # latents [..., D] -> bool [...]
+
+
+class LatentPlannerBase(TensorDictModuleBase):
+    """A TorchRL policy reading ``latent`` (or ``pixels``, encoded first) and writing ``action``.
+
+    Subclasses implement ``act(latent [B, D]) -> action [B, A]`` on plain tensors; this base
+    handles any leading batch shape (``[]`` for one env, ``[B]`` for a batch of envs) and
+    the pixel case, where the world model's encoder mean is the start latent.
+    """
+
+    def __init__(self, model: torch.nn.Module | None, action_dim: int, in_key: str = keys.LATENT,
+                 out_key: str = keys.ACTION) -> None:
+        super().__init__()
+        if in_key not in (keys.LATENT, keys.PIXELS):
+            raise ValueError(f"in_key must be {keys.LATENT!r} or {keys.PIXELS!r}, got {in_key!r}")
+        if in_key == keys.PIXELS and model is None:
+            raise ValueError("in_key='pixels' needs a world model to encode with")
+        self.model = model
+        self.action_dim = int(action_dim)
+        self.in_keys = [in_key]
+        self.out_keys = [out_key]
+
+    def act(self, latent: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def reset(self, env_ids: torch.Tensor | None = None) -> None:
+        """Forget per-episode state (warm starts); ``env_ids`` limits it to some envs."""
+
+    @torch.no_grad()
+    def _latent_of(self, tensordict: TensorDictBase) -> torch.Tensor:
+        value = tensordict.get(self.in_keys[0])
+        if value is None:
+            raise KeyError(f"planner input {self.in_keys[0]!r} missing from the tensordict "
+                           f"(keys: {list(tensordict.keys())})")
+        if self.in_keys[0] == keys.PIXELS:
+            value = self.model.encode(value)[0]
+        return value
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        latent = self._latent_of(tensordict)
+        batch = latent.shape[:-1]
+        action = self.act(latent.reshape(-1, latent.shape[-1]))
+        tensordict.set(self.out_keys[0], action.reshape(*batch, self.action_dim))
+        return tensordict

@@ -1,0 +1,115 @@
+"""The ELBO of AVID §III-B as a TorchRL ``LossModule``.
+
+    ELBO = sum_t E_q[log p(o_t | s_t)] - KL(q(s_1 | o_1) || N(0, I))
+           - sum_{t=1}^{T-1} E_q[ KL(q(s_{t+1} | o_{t+1}) || p(s_{t+1} | s_t, a_t)) ]
+
+with ``s_t ~ q(s_t | o_t)`` reparameterised (one sample). The reconstruction likelihood is a
+Gaussian with fixed std ``obs_std`` on pixels in [0, 1]. Optional, off by default (so the
+objective is exactly the paper's): ``free_nats`` (each KL term, summed over latent dims,
+is clamped from below, per time step) and ``kl_balance`` (Dreamer-v2 balancing of the
+dynamics KL: ``alpha KL(sg(q) || p) + (1 - alpha) KL(q || sg(p))``).
+
+All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.objectives import LossModule
+
+from avid_rl import keys
+from avid_rl.world_model.model import (
+    POST_LOC,
+    POST_SCALE,
+    PRIOR_LOC,
+    PRIOR_SCALE,
+    RECON,
+    WorldModel,
+    pixels_to_float,
+)
+
+
+def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor,
+                scale_p: torch.Tensor) -> torch.Tensor:
+    """KL(N(loc_q, scale_q) || N(loc_p, scale_p)) for diagonal Gaussians, summed over dim -1."""
+    var_ratio = (scale_q / scale_p).pow(2)
+    t1 = ((loc_q - loc_p) / scale_p).pow(2)
+    return 0.5 * (var_ratio + t1 - 1 - var_ratio.log()).sum(-1)
+
+
+class WorldModelLoss(LossModule):
+    """Negative ELBO on sequences ``[B, T]`` (keys ``pixels`` uint8, ``action`` float).
+
+    ``forward`` returns ``loss_reconstruction``, ``loss_kl_init``, ``loss_kl_dynamics``
+    (their sum is the loss to minimise) plus detached diagnostics ``elbo`` (nats per frame,
+    without free nats), ``kl_init``, ``kl_dynamics`` and ``recon_mse``.
+    """
+
+    def __init__(self, model: WorldModel, obs_std: float = 0.1, free_nats: float = 0.0,
+                 kl_balance: float | None = None, kl_scale: float = 1.0) -> None:
+        super().__init__()
+        if obs_std <= 0:
+            raise ValueError(f"obs_std must be > 0, got {obs_std}")
+        if kl_balance is not None and not 0.0 <= kl_balance <= 1.0:
+            raise ValueError(f"kl_balance must be in [0, 1] or None, got {kl_balance}")
+        self.model = model
+        self.obs_std, self.free_nats, self.kl_balance, self.kl_scale = (
+            float(obs_std), float(free_nats), kl_balance, float(kl_scale))
+
+    def _free(self, kl: torch.Tensor) -> torch.Tensor:
+        return kl.clamp(min=self.free_nats) if self.free_nats > 0 else kl
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        if tensordict.batch_dims != 2:
+            raise ValueError("expected sequences [B, T], "
+                             f"got batch size {tuple(tensordict.batch_size)}")
+        B, T = tensordict.batch_size
+        if T < 2:
+            raise ValueError(f"sequences need T >= 2 frames, got {T}")
+        td = TensorDict({keys.PIXELS: tensordict.get(keys.PIXELS)}, batch_size=[B, T])
+        self.model.encoder(td)
+        loc, scale = td.get(POST_LOC), td.get(POST_SCALE)
+        latent = loc + scale * torch.randn_like(loc)  # s_t ~ q(s_t | o_t), reparameterised
+
+        td.set(keys.LATENT, latent)
+        self.model.decoder(td)
+        target = pixels_to_float(td.get(keys.PIXELS))
+        sq = (td.get(RECON) - target).pow(2)
+        n_pix = sq[0, 0].numel()
+        log_lik = (-0.5 * sq.flatten(2).sum(-1) / self.obs_std**2
+                   - n_pix * (math.log(self.obs_std) + 0.5 * math.log(2 * math.pi)))  # [B, T]
+
+        kl_init = gaussian_kl(loc[:, 0], scale[:, 0], torch.zeros_like(loc[:, 0]),
+                              torch.ones_like(scale[:, 0]))  # [B]
+
+        action = tensordict.get(keys.ACTION)[:, :-1].to(latent.dtype)
+        dyn_td = TensorDict({keys.LATENT: latent[:, :-1], keys.ACTION: action},
+                            batch_size=[B, T - 1])
+        self.model.dynamics_module(dyn_td)
+        p_loc, p_scale = dyn_td.get(PRIOR_LOC), dyn_td.get(PRIOR_SCALE)
+        q_loc, q_scale = loc[:, 1:], scale[:, 1:]
+        kl_dyn = gaussian_kl(q_loc, q_scale, p_loc, p_scale)  # [B, T-1]
+        if self.kl_balance is None:
+            kl_dyn_loss = self._free(kl_dyn)
+        else:
+            a = self.kl_balance
+            kl_prior = gaussian_kl(q_loc.detach(), q_scale.detach(), p_loc, p_scale)
+            kl_post = gaussian_kl(q_loc, q_scale, p_loc.detach(), p_scale.detach())
+            kl_dyn_loss = a * self._free(kl_prior) + (1 - a) * self._free(kl_post)
+
+        loss_rec = -log_lik.sum(1).mean() / T
+        loss_kl_init = self.kl_scale * self._free(kl_init).mean() / T
+        loss_kl_dyn = self.kl_scale * kl_dyn_loss.sum(1).mean() / T
+        elbo = (log_lik.sum(1) - kl_init - kl_dyn.sum(1)).mean() / T
+        return TensorDict({
+            "loss_reconstruction": loss_rec,
+            "loss_kl_init": loss_kl_init,
+            "loss_kl_dynamics": loss_kl_dyn,
+            "elbo": elbo.detach(),
+            "kl_init": kl_init.mean().detach(),
+            "kl_dynamics": kl_dyn.mean().detach(),
+            "recon_mse": sq.mean().detach(),
+        }, batch_size=[])

@@ -1,0 +1,241 @@
+"""Training the world model on frame datasets: ELBO steps, checkpoints, pictures.
+
+``train_world_model`` samples ``[B, T]`` sequences from ``FrameDataset.sequence_buffer``
+(TorchRL ``SliceSampler``, slices never cross episodes), minimises the negative ELBO of
+:class:`~avid_rl.world_model.loss.WorldModelLoss` with Adam, logs scalars through a TorchRL
+logger (``CSVLogger`` under ``out_dir`` by default), writes an atomic, ``weights_only``
+loadable checkpoint and resumes from it (step, optimizer, RNG), and draws PNGs of
+reconstructions and of k-step open-loop predictions next to the true frames.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
+from torchrl.record.loggers import CSVLogger, Logger  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from avid_rl import keys  # noqa: E402
+from avid_rl.data.storage import FrameDataset, check_writable  # noqa: E402
+from avid_rl.world_model.loss import WorldModelLoss  # noqa: E402
+from avid_rl.world_model.model import WorldModel  # noqa: E402
+
+CHECKPOINT = "checkpoint.pt"
+DEFAULT_TRAIN: dict[str, Any] = dict(
+    steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
+    obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, log_every=10,
+    checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, seed=0,
+    resume=True, device="cpu",
+)
+
+
+def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
+    merged = dict(DEFAULT_TRAIN)
+    if cfg is not None:
+        unknown = set(cfg) - set(DEFAULT_TRAIN)
+        if unknown:
+            raise ValueError(f"unknown world_model.train keys: {sorted(unknown)}")
+        merged.update(dict(cfg))
+    return merged
+
+
+def atomic_save(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save`` to a temp file and ``os.replace`` it, so a crash never truncates ``path``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def save_world_model(model: WorldModel, path: str | os.PathLike, **extra: Any) -> Path:
+    """Write ``{"model": state_dict, "model_config": ..., **extra}`` atomically."""
+    return atomic_save({"model": model.state_dict(), "model_config": dict(model.config), **extra},
+                       path)
+
+
+def load_world_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"
+                     ) -> WorldModel:
+    """Rebuild a :class:`WorldModel` from a checkpoint (``weights_only=True``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no world-model checkpoint at {str(path)!r}")
+    state = torch.load(path, map_location=map_location, weights_only=True)
+    model = WorldModel(**state["model_config"])
+    model.load_state_dict(state["model"])
+    return model
+
+
+def sample_sequences(buffer: Any, batch: int, seq_len: int) -> TensorDictBase:
+    """One ``[batch, seq_len]`` draw from a SliceSampler buffer (flat slices reshaped)."""
+    flat = buffer.sample()
+    return flat.reshape(batch, seq_len)
+
+
+def _check_dataset(dataset: FrameDataset, seq_len: int, model: WorldModel) -> None:
+    if not isinstance(dataset, FrameDataset):
+        raise TypeError(f"dataset must be a FrameDataset, got {type(dataset).__name__}")
+    for key in (keys.PIXELS, keys.ACTION, keys.EPISODE):
+        if key not in dataset.frames.keys():
+            raise ValueError(f"dataset has no {key!r} frames (keys: {list(dataset.frames.keys())})")
+    ep = dataset.frames.get(keys.EPISODE)
+    _, counts = torch.unique_consecutive(ep, return_counts=True)
+    if int(counts.max()) < seq_len:
+        raise ValueError(f"no episode is as long as seq_len={seq_len} "
+                         f"(longest {int(counts.max())})")
+    size = dataset.frames.get(keys.PIXELS).shape[-2]
+    if size != model.image_size:
+        raise ValueError(f"dataset images are {size}px but the model expects {model.image_size}px")
+
+
+def _picture_batch(dataset: FrameDataset, n: int, length: int, seed: int) -> TensorDictBase:
+    """Fixed sequences (same ones every time) for the PNGs."""
+    buf = dataset.sequence_buffer(length, n * length, generator=torch.Generator().manual_seed(seed))
+    return sample_sequences(buf, n, length)
+
+
+@torch.no_grad()
+def save_reconstructions(model: WorldModel, seqs: TensorDictBase, path: str | os.PathLike) -> Path:
+    """PNG: true frames (top of each pair) and their reconstructions (bottom)."""
+    pixels = seqs.get(keys.PIXELS)  # [n, T, H, W, 3]
+    recon = model.decode_pixels(model.encode(pixels)[0])
+    rows = []
+    for i in range(pixels.shape[0]):
+        rows += [pixels[i], recon[i]]
+    labels = [lab for i in range(pixels.shape[0]) for lab in (f"true {i}", f"recon {i}")]
+    return _grid(rows, labels, path, "reconstructions (mean latent)")
+
+
+@torch.no_grad()
+def save_prediction_strips(model: WorldModel, seqs: TensorDictBase, path: str | os.PathLike
+                           ) -> Path:
+    """PNG: per sequence, true frames o_1..o_{k+1} above the decoded open-loop predictions.
+
+    Column 0 is the reconstruction of o_1 (the start latent); column j > 0 is the decode of
+    the latent reached after j predicted transitions under the recorded actions, with no
+    further observations: blur or drift growing to the right is model error.
+    """
+    pixels = seqs.get(keys.PIXELS)
+    actions = seqs.get(keys.ACTION)[:, :-1].float()
+    latents = model.open_loop(pixels[:, 0], actions)
+    pred = model.decode_pixels(latents)
+    rows, labels = [], []
+    for i in range(pixels.shape[0]):
+        rows += [pixels[i], pred[i]]
+        labels += [f"true {i}", f"pred {i}"]
+    return _grid(rows, labels, path, "open-loop predictions (column j = j steps ahead)")
+
+
+def _grid(rows: list[torch.Tensor], labels: list[str], path: str | os.PathLike, title: str
+          ) -> Path:
+    n_rows, n_cols = len(rows), rows[0].shape[0]
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(1.1 * n_cols, 1.15 * n_rows + 0.4),
+                             squeeze=False)
+    for r, (row, label) in enumerate(zip(rows, labels, strict=True)):
+        for c in range(n_cols):
+            ax = axes[r, c]
+            ax.imshow(np.asarray(row[c].cpu()))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c == 0:
+                ax.set_ylabel(label, fontsize=7)
+            if r == 0:
+                ax.set_title(f"t+{c}", fontsize=7)
+    fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str, Any] | None,
+                      out_dir: str | os.PathLike, logger: Logger | None = None) -> dict[str, Any]:
+    """Train ``model`` in place on ``dataset``; returns the last logged scalars and ``step``.
+
+    ``cfg`` keys are those of ``conf/world_model/default.yaml: train`` (see
+    ``DEFAULT_TRAIN``). With ``resume`` and an existing ``out_dir/checkpoint.pt``, training
+    continues from its step with its optimizer and RNG state up to ``steps`` in total.
+    """
+    c = _cfg(cfg)
+    out = check_writable(out_dir)
+    B, T = int(c["batch_size"]), int(c["seq_len"])
+    _check_dataset(dataset, max(T, int(c["prediction_k"]) + 1), model)
+    device = torch.device(c["device"])
+    model.to(device)
+    loss_fn = WorldModelLoss(model, obs_std=c["obs_std"], free_nats=c["free_nats"],
+                             kl_balance=c["kl_balance"], kl_scale=c["kl_scale"])
+    opt = torch.optim.Adam(model.parameters(), lr=c["lr"], weight_decay=c["weight_decay"])
+    gen = torch.Generator().manual_seed(int(c["seed"]))
+    torch.manual_seed(int(c["seed"]))
+    step = 0
+    ckpt_path = out / CHECKPOINT
+    if c["resume"] and ckpt_path.is_file():
+        state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        if state["model_config"] != model.config:
+            raise ValueError(f"checkpoint {str(ckpt_path)!r} was written for model config "
+                             f"{state['model_config']}, not {model.config}")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        step = int(state["step"])
+        torch.set_rng_state(state["torch_rng"])
+        gen.set_state(state["sampler_rng"])
+    if logger is None:
+        logger = CSVLogger(exp_name="world_model", log_dir=str(out))
+    buffer = dataset.sequence_buffer(T, B * T, generator=gen)
+    pics = _picture_batch(dataset, int(c["num_pictures"]), int(c["prediction_k"]) + 1,
+                          int(c["seed"]) + 1)
+
+    def checkpoint() -> None:
+        save_world_model(model, ckpt_path, optimizer=opt.state_dict(), step=step,
+                         torch_rng=torch.get_rng_state(), sampler_rng=gen.get_state(),
+                         train_config={k: v for k, v in c.items() if k != "device"})
+
+    def pictures() -> None:
+        model.eval()
+        save_reconstructions(model, pics, out / f"reconstructions_{step:06d}.png")
+        save_prediction_strips(model, pics, out / f"predictions_{step:06d}.png")
+        model.train()
+
+    last: dict[str, Any] = {}
+    total = int(c["steps"])
+    bar = tqdm(total=total, initial=step, desc="world model", leave=False)
+    model.train()
+    while step < total:
+        seqs = sample_sequences(buffer, B, T).to(device)
+        losses = loss_fn(seqs)
+        loss = sum(v for k, v in losses.items() if k.startswith("loss_"))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), c["grad_clip"])
+        opt.step()
+        step += 1
+        bar.update(1)
+        if step % int(c["log_every"]) == 0 or step == total:
+            last = {k: float(v.detach()) for k, v in losses.items()}
+            last.update(loss=float(loss.detach()), grad_norm=float(gnorm))
+            for k, v in last.items():
+                logger.log_scalar(f"world_model/{k}", v, step=step)
+            bar.set_postfix(elbo=f"{last['elbo']:.1f}", mse=f"{last['recon_mse']:.4f}")
+        if step % int(c["checkpoint_every"]) == 0:
+            checkpoint()
+        if step % int(c["image_every"]) == 0:
+            pictures()
+    bar.close()
+    checkpoint()
+    pictures()
+    save_world_model(model, out / "world_model.pt", step=step)
+    model.eval()
+    return {**last, "step": step}

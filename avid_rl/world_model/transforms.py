@@ -1,0 +1,101 @@
+"""TorchRL transforms: pixels -> latent (``LatentEncode``), latent -> reward (``ClassifierReward``).
+
+Both work on reset and on step inside a ``TransformedEnv``, keep the input keys, and
+declare their outputs in the specs (``latent`` float32 ``[D]`` in the observation spec;
+``reward`` float32 ``[1]`` in the reward spec), so ``check_env_specs`` passes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, TensorSpec, Unbounded
+from torchrl.envs.transforms import Transform
+
+from avid_rl import keys
+from avid_rl.world_model.classifiers import StageClassifiers
+from avid_rl.world_model.model import WorldModel
+
+
+class LatentEncode(Transform):
+    """Writes ``latent`` = encoder mean (``mode="mean"``) or a sample of q(s | pixels)."""
+
+    def __init__(self, model: WorldModel, mode: str = "mean",
+                 in_keys: Sequence[str] = (keys.PIXELS,),
+                 out_keys: Sequence[str] = (keys.LATENT,)) -> None:
+        if mode not in ("mean", "sample"):
+            raise ValueError(f"mode must be 'mean' or 'sample', got {mode!r}")
+        if len(in_keys) != 1 or len(out_keys) != 1:
+            raise ValueError(f"LatentEncode maps one key to one key, got {in_keys} -> {out_keys}")
+        super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
+        self.model, self.mode = model, mode
+
+    @torch.no_grad()
+    def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
+        mean, std = self.model.encode(pixels)
+        if self.mode == "sample":
+            return mean + std * torch.randn_like(std)
+        return mean
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+               ) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        pix = observation_spec[self.in_keys[0]]
+        shape = pix.shape[:-3]
+        if tuple(pix.shape[-3:]) != (self.model.image_size, self.model.image_size, 3):
+            raise ValueError(f"{self.in_keys[0]!r} spec is {tuple(pix.shape)}, the model "
+                             f"expects [..., {self.model.image_size}, {self.model.image_size}, 3]")
+        observation_spec[self.out_keys[0]] = Unbounded(
+            (*shape, self.model.latent_dim), dtype=torch.float32, device=pix.device)
+        return observation_spec
+
+
+class ClassifierReward(Transform):
+    """Writes ``reward = log C_stage(latent)`` (shape ``[..., 1]``) on every step.
+
+    ``stage`` is a plain attribute: the stage-wise trainer sets it to the stage it attempts
+    (or the stage before, for the reset behaviour) before each rollout.
+    """
+
+    def __init__(self, classifiers: StageClassifiers, stage: int = 1,
+                 in_keys: Sequence[str] = (keys.LATENT,),
+                 out_keys: Sequence[str] = (keys.REWARD,)) -> None:
+        super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
+        self.classifiers = classifiers
+        self.stage = stage
+
+    @property
+    def stage(self) -> int:
+        return self._stage
+
+    @stage.setter
+    def stage(self, value: int) -> None:
+        value = int(value)
+        if not 0 <= value <= self.classifiers.num_stages:
+            raise ValueError(f"stage must be in 0..{self.classifiers.num_stages}, got {value}")
+        self._stage = value
+
+    @torch.no_grad()
+    def _apply_transform(self, latent: torch.Tensor) -> torch.Tensor:
+        return self.classifiers.log_prob(latent, self.stage).unsqueeze(-1)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        latent = next_tensordict.get(self.in_keys[0], None)
+        if latent is None:
+            raise KeyError(f"ClassifierReward needs {self.in_keys[0]!r} (put LatentEncode first)")
+        next_tensordict.set(self.out_keys[0], self._apply_transform(latent))
+        return next_tensordict
+
+    def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
+        parent = self.parent
+        batch = parent.batch_size if parent is not None else torch.Size([])
+        device = parent.device if parent is not None else None
+        spec = Unbounded((*batch, 1), dtype=torch.float32, device=device)
+        if isinstance(reward_spec, Composite):
+            reward_spec[self.out_keys[0]] = spec
+            return reward_spec
+        return spec
