@@ -1,0 +1,33 @@
+"""Human->robot image translation (paper §III-A): CycleGAN, its TorchRL transform,
+identity/oracle translators, instruction images and the fidelity metric."""
+
+from avid_rl.translation.fidelity import fidelity_report, l1_error, psnr
+from avid_rl.translation.instructions import instruction_images, save_instruction_figure
+from avid_rl.translation.networks import CycleGAN, PatchDiscriminator, ResnetGenerator
+from avid_rl.translation.train import NonFiniteLossError, load_translator, train_cyclegan
+from avid_rl.translation.transform import CycleGANTranslate
+from avid_rl.translation.translators import (
+    IdentityTranslator,
+    OracleTranslator,
+    apply_translator,
+    build_translator,
+)
+
+__all__ = [
+    "CycleGAN",
+    "CycleGANTranslate",
+    "IdentityTranslator",
+    "NonFiniteLossError",
+    "OracleTranslator",
+    "PatchDiscriminator",
+    "ResnetGenerator",
+    "apply_translator",
+    "build_translator",
+    "fidelity_report",
+    "instruction_images",
+    "l1_error",
+    "load_translator",
+    "psnr",
+    "save_instruction_figure",
+    "train_cyclegan",
+]

@@ -1,0 +1,114 @@
+"""Instruction images (paper §III-A): the translated frames at the user's stage time steps.
+
+Frame datasets mark them in the ``instruction`` column (``i`` on stage i's instruction
+frame of each demo, 0 on the first frame, -1 elsewhere). Translation is per frame, so only
+the marked frames are translated; the result is what translating whole demos and picking
+the frames would give.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+
+from avid_rl import keys
+from avid_rl.translation.translators import apply_translator
+
+
+def _check_frames(frames: TensorDictBase) -> None:
+    missing = [k for k in (keys.PIXELS, keys.INSTRUCTION, keys.EPISODE) if k not in frames.keys()]
+    if missing:
+        raise KeyError(f"frames lack {missing} (see avid_rl.data.storage for the layout)")
+    if frames.batch_dims != 1:
+        raise ValueError(f"frames must be flat [N], got batch size {tuple(frames.batch_size)}")
+
+
+def instruction_images(frames: TensorDictBase, translate: Callable
+                       ) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [n_i, H, W, 3]}`` for i = 0..S: each demo's translated stage-i frame.
+
+    ``translate`` is any translator (module on pixels, ``CycleGANTranslate``, oracle).
+    Raises ``ValueError`` if no frame is marked or if stage numbers skip a value.
+    """
+    _check_frames(frames)
+    instr = frames.get(keys.INSTRUCTION)
+    marked = torch.nonzero(instr >= 0).flatten()
+    if marked.numel() == 0:
+        raise ValueError("no instruction frames (instruction >= 0) in the frames given")
+    sub = frames[marked]
+    if not isinstance(sub, TensorDictBase):  # pragma: no cover - defensive
+        raise TypeError("indexing frames did not give a TensorDict")
+    translated = apply_translator(translate, sub.to_tensordict())
+    stages = sub.get(keys.INSTRUCTION)
+    num = int(stages.max())
+    out: dict[int, torch.Tensor] = {}
+    for i in range(num + 1):
+        sel = stages == i
+        if not sel.any():
+            raise ValueError(f"no frame marks instruction {i} (stages present: "
+                             f"{sorted(set(stages.tolist()))})")
+        out[i] = translated[sel]
+    return out
+
+
+def save_instruction_figure(frames: TensorDictBase, translate: Callable,
+                            path: str | os.PathLike, episodes: Sequence[int] | None = None,
+                            stage_names: Sequence[str] | None = None) -> Path:
+    """Paper Fig. 4 analogue: per demo, human stage frames (row) over their translations (row).
+
+    ``episodes`` picks demo ids (default: the first demo). ``stage_names`` labels columns
+    0..S (default "stage i", with 0 as "initial").
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    _check_frames(frames)
+    ep_col = frames.get(keys.EPISODE)
+    if episodes is None:
+        episodes = [int(ep_col[0])]
+    instr = frames.get(keys.INSTRUCTION)
+    rows: list[tuple[str, torch.Tensor]] = []
+    num = None
+    for ep in episodes:
+        idx = torch.nonzero((ep_col == ep) & (instr >= 0)).flatten()
+        if idx.numel() == 0:
+            raise ValueError(f"episode {ep} has no instruction frames")
+        order = idx[torch.argsort(instr[idx])]
+        sub = frames[order].to_tensordict()
+        if num is None:
+            num = order.numel()
+        elif order.numel() != num:
+            raise ValueError(f"episode {ep} has {order.numel()} instruction frames, expected {num}")
+        rows.append((f"human (demo {ep})", sub.get(keys.PIXELS)))
+        rows.append(("translated", apply_translator(translate, sub)))
+    assert num is not None
+    if stage_names is None:
+        stage_names = ["initial"] + [f"stage {i}" for i in range(1, num)]
+    if len(stage_names) != num:
+        raise ValueError(f"{len(stage_names)} stage names for {num} instruction frames")
+    fig, axes = plt.subplots(len(rows), num, figsize=(1.5 * num + 0.6, 1.6 * len(rows)),
+                             squeeze=False)
+    for r, (label, imgs) in enumerate(rows):
+        for c in range(num):
+            ax = axes[r][c]
+            ax.imshow(imgs[c].cpu().numpy())
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(stage_names[c], fontsize=8)
+            if c == 0:
+                ax.set_ylabel(label, fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
