@@ -1,0 +1,360 @@
+"""Evaluation as in the paper's §V: N trials on new seeds, no feedback, strict predicates.
+
+Each trial resets the env with a new seed and runs the stage machine without an oracle:
+for each stage the robot runs MPC towards C_stage; while the classifier says "not yet"
+(C_stage ≤ α) it resets with C_{stage-1} and retries, up to ``max_tries`` (default K) times;
+then it moves on. A stage counts only if its ground-truth predicate holds at the moment the
+robot moves on, and the success of stage i is cumulative ("up to and including stage i"),
+so a trial stops at its first failed stage. An unrecoverable state also ends the trial
+(no manual interventions at evaluation time).
+
+Outputs (in ``out_dir``): ``trials.csv`` (one row per trial), ``eval.json`` (rates, 95% Wilson
+intervals, counters), ``table.md`` (the paper's Table II layout), ``feedback.png`` (the Fig. 5
+analogue from the training query log) and a few rollout videos.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from avid_rl import keys
+from avid_rl.learning.oracles import read_query_log, stage_reached
+from avid_rl.learning.stagewise import (
+    ATTEMPT_LOG,
+    QUERY_LOG,
+    AlgorithmConfig,
+    Classifiers,
+    Env,
+    Model,
+    Planner,
+    classifier_prob,
+    encode_one,
+    load_checkpoint,
+    plan_action,
+)
+
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
+    """95% Wilson score interval for a binomial proportion (good at 0/10 and 10/10 too)."""
+    if trials <= 0:
+        raise ValueError(f"trials must be > 0, got {trials}")
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes must be in 0..{trials}, got {successes}")
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass
+class TrialResult:
+    """One evaluation trial."""
+
+    trial: int
+    seed: int
+    stages_passed: int  # cumulative: stages 1..stages_passed all succeeded
+    stage_ok: list[bool]
+    tries: list[int]  # forward tries used per stage reached
+    steps: int
+    unrecoverable: bool
+    wall_s: float
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
+
+
+@dataclass
+class EvalResult:
+    """Per-stage cumulative success over the trials, with intervals and counters."""
+
+    num_stages: int
+    trials: list[TrialResult]
+    successes: list[int]
+    rates: list[float]
+    intervals: list[tuple[float, float]]
+    wall_s: float
+    training: dict[str, Any] = field(default_factory=dict)
+    files: dict[str, str] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"num_stages": self.num_stages, "n_trials": len(self.trials),
+                "successes": self.successes, "rates": self.rates,
+                "intervals": [list(iv) for iv in self.intervals], "wall_s": self.wall_s,
+                "training": self.training, "files": self.files,
+                "trials": [{k: v for k, v in asdict(t).items() if k != "frames"}
+                           for t in self.trials]}
+
+
+def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
+              cfg: AlgorithmConfig, seed: int, trial: int = 0, record: bool = False
+              ) -> TrialResult:
+    """One feedback-free trial with the forward/reset behaviour; scored on ground truth."""
+    t0 = time.monotonic()
+    S, A = int(env.num_stages), int(env.action_dim)
+    max_tries = cfg.eval.max_tries or cfg.K
+    reset_steps = cfg.reset_steps if cfg.reset_steps is not None else cfg.attempt_steps
+    pixels, state = env.reset(seed=seed)
+    current = [torch.as_tensor(pixels), state]
+    frames = [np.asarray(current[0])] if record else []
+    steps = 0
+
+    def mpc(goal: int, n: int) -> bool:
+        nonlocal steps
+        planner.reset()
+        for _ in range(n):
+            latent = encode_one(model, current[0])
+            if cfg.stop_on_threshold and classifier_prob(classifiers, latent, goal) > cfg.alpha:
+                return True
+            action = plan_action(planner, classifiers, latent, goal, A)
+            pix, st = env.step(action)
+            current[0], current[1] = torch.as_tensor(pix), st
+            steps += 1
+            if record:
+                frames.append(np.asarray(current[0]))
+            if bool(torch.as_tensor(st.get("unrecoverable", False)).any()):
+                return False
+        return True
+
+    stage_ok: list[bool] = []
+    tries: list[int] = []
+    unrecoverable = False
+    for stage in range(1, S + 1):
+        used = 0
+        for used in range(1, max_tries + 1):
+            if not mpc(stage, cfg.attempt_steps):
+                unrecoverable = True
+                break
+            prob = classifier_prob(classifiers, encode_one(model, current[0]), stage)
+            if prob > cfg.alpha or used == max_tries:
+                break
+            if not mpc(stage - 1, reset_steps):
+                unrecoverable = True
+                break
+        tries.append(used)
+        ok = not unrecoverable and stage_reached(current[1][keys.PREDICATES[-1]], stage)
+        stage_ok.append(bool(ok))
+        if not ok:
+            break
+    passed = 0
+    for ok in stage_ok:
+        if not ok:
+            break
+        passed += 1
+    return TrialResult(trial=trial, seed=seed, stages_passed=passed,
+                       stage_ok=stage_ok + [False] * (S - len(stage_ok)), tries=tries,
+                       steps=steps, unrecoverable=unrecoverable,
+                       wall_s=time.monotonic() - t0, frames=frames)
+
+
+def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
+             cfg: AlgorithmConfig, out_dir: str | os.PathLike,
+             training: dict[str, Any] | None = None, run_dir: str | os.PathLike | None = None,
+             image_scale: int = 4) -> EvalResult:
+    """Run ``cfg.eval.trials`` trials on seeds ``cfg.eval.seed + i``; write the results.
+
+    ``training`` is the trainer's :meth:`summary` (key presses, images, interventions);
+    ``run_dir`` the training run folder, whose query log gives the Fig. 5 plot.
+    """
+    ev = cfg.eval
+    if ev.trials < 1:
+        raise ValueError(f"eval.trials must be >= 1, got {ev.trials}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    S = int(env.num_stages)
+    trials = []
+    for i in tqdm(range(ev.trials), desc="AVID evaluation", disable=not cfg.progress,
+                  leave=False):
+        trials.append(run_trial(env, model, classifiers, planner, cfg, seed=ev.seed + i,
+                                trial=i, record=i < ev.videos))
+    successes = [sum(t.stages_passed >= s for t in trials) for s in range(1, S + 1)]
+    result = EvalResult(num_stages=S, trials=trials, successes=successes,
+                        rates=[k / len(trials) for k in successes],
+                        intervals=[wilson_interval(k, len(trials)) for k in successes],
+                        wall_s=time.monotonic() - t0, training=dict(training or {}))
+    result.files["trials_csv"] = str(write_trials_csv(trials, S, out / "trials.csv"))
+    result.files["table_md"] = str(write_table(result, out / "table.md"))
+    for t in trials:
+        if t.frames:
+            path = out / f"trial_{t.trial:02d}.{ev.video_format}"
+            write_video(t.frames, path, fps=ev.fps, scale=image_scale)
+            result.files[f"video_{t.trial}"] = str(path)
+    if run_dir is not None and (Path(run_dir) / QUERY_LOG).is_file():
+        records = read_query_log(Path(run_dir) / QUERY_LOG)
+        attempts = _attempt_outcomes(Path(run_dir) / ATTEMPT_LOG)
+        png = plot_feedback(records, out / "feedback.png", attempts=attempts)
+        result.files["feedback_png"] = str(png)
+    (out / "eval.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
+    result.files["eval_json"] = str(out / "eval.json")
+    return result
+
+
+def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
+                        classifiers: Classifiers, planner: Planner, cfg: AlgorithmConfig,
+                        out_dir: str | os.PathLike | None = None) -> EvalResult:
+    """Eval only: load the trainer checkpoint's model and classifiers, then :func:`evaluate`."""
+    ck = load_checkpoint(run_dir)
+    model.load_state_dict(ck["model"])
+    classifiers.load_state_dict(ck["classifiers"])
+    c = ck["counters"]
+    oracle_counts = ck["oracle"]["counts"]
+    training = {"passes": int(c["pass"]), "attempts": int(c["total_attempts"]),
+                "queries_success": int(oracle_counts["success"]),
+                "queries_failure": int(oracle_counts["failure"]),
+                "queries": int(oracle_counts["success"]) + int(oracle_counts["failure"]),
+                "online_images": int(c["images"]),
+                "manual_interventions": int(c["manual_interventions"]),
+                "wall_time_s": float(ck["wall_s"]), "done_reason": ck["done_reason"] or None,
+                "retrains": int(c["retrains"])}
+    run_dir = Path(run_dir)
+    return evaluate(env, model, classifiers, planner, cfg,
+                    out_dir if out_dir is not None else run_dir / "eval",
+                    training=training, run_dir=run_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writers
+# ---------------------------------------------------------------------------------------------
+
+
+def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> Path:
+    cols = ["trial", "seed", "stages_passed", *[f"stage{s}" for s in range(1, num_stages + 1)],
+            "tries", "steps", "unrecoverable", "wall_s"]
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for t in trials:
+            w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
+                        " ".join(map(str, t.tries)), t.steps, int(t.unrecoverable),
+                        f"{t.wall_s:.3f}"])
+    return path
+
+
+def format_table(rows: dict[str, EvalResult], task: str = "task",
+                 supervision: str = "Human Demos") -> str:
+    """Markdown in the layout of the paper's Table II: one row per method, a column per stage
+    ("success up to and including stage i"), each cell ``rate`` and its Wilson interval."""
+    if not rows:
+        raise ValueError("format_table needs at least one result")
+    S = max(r.num_stages for r in rows.values())
+    head = ("| Supervision | Method | " + " | ".join(f"{task} stage {s}" for s in range(1, S + 1))
+            + " |")
+    sep = "|---|---|" + "---|" * S
+    lines = [head, sep]
+    for method, r in rows.items():
+        cells = []
+        for s in range(S):
+            if s < r.num_stages:
+                lo, hi = r.intervals[s]
+                cells.append(f"{100 * r.rates[s]:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]")
+            else:
+                cells.append("")
+        lines.append(f"| {supervision} | {method} | " + " | ".join(cells) + " |")
+    n = {len(r.trials) for r in rows.values()}
+    lines.append("")
+    lines.append(f"Success rates up to and including each stage over {'/'.join(map(str, n))} "
+                 "trials; brackets: 95% Wilson interval.")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(result: EvalResult, path: Path, method: str = "AVID (ours)",
+                task: str = "task") -> Path:
+    path.write_text(format_table({method: result}, task=task))
+    return path
+
+
+def _attempt_outcomes(path: Path) -> list[str] | None:
+    if not path.is_file():
+        return None
+    return [json.loads(line)["outcome"] for line in path.read_text().splitlines() if line.strip()]
+
+
+def feedback_proportions(records: list[dict[str, Any]], attempts: list[str] | int,
+                         window: int = 10) -> dict[str, np.ndarray]:
+    """Per attempt: success / failure / no-feedback proportions over the last ``window``.
+
+    ``attempts`` is the per-attempt outcome list of the attempt log or, from a query log
+    alone, the number of attempts (attempts without an ``"attempt"``-kind query count as
+    no feedback; EXPLORE queries are not attempts and are left out, as in Fig. 5).
+    """
+    if isinstance(attempts, int):
+        outcome = ["none"] * attempts
+        for r in records:
+            if r.get("kind", "attempt") == "attempt" and 0 <= r["attempt"] < attempts:
+                outcome[r["attempt"]] = "success" if r["answer"] else "failure"
+    else:
+        outcome = ["none" if o == "intervention" else o for o in attempts]
+    n = len(outcome)
+    out = {k: np.zeros(n) for k in ("success", "failure", "none")}
+    for i in range(n):
+        win = outcome[max(0, i - window + 1): i + 1]
+        for k in out:
+            out[k][i] = win.count(k) / len(win)
+    return out
+
+
+def plot_feedback(records: list[dict[str, Any]], path: str | os.PathLike,
+                  attempts: list[str] | int | None = None, window: int = 10,
+                  title: str = "Feedback during training") -> Path:
+    """The Fig. 5 analogue: stacked proportions of feedback types over attempts."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if attempts is None:
+        attempts = 1 + max((r["attempt"] for r in records), default=-1)
+    props = feedback_proportions(records, attempts, window)
+    n = len(props["success"])
+    x = np.arange(1, n + 1)
+    fig, ax = plt.subplots(figsize=(6, 2.6), dpi=120)
+    if n:
+        ax.stackplot(x, props["success"], props["failure"], props["none"],
+                     labels=["success", "failure", "no feedback"],
+                     colors=["#4caf50", "#e53935", "#bdbdbd"])
+    presses = sum(1 for _ in records)
+    ax.set_xlim(1, max(1, n))
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("robot stage attempts")
+    ax.set_ylabel(f"proportion (last {window})")
+    ax.set_title(f"{title}: {presses} queries")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def write_video(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 10,
+                scale: int = 4) -> Path:
+    """Frames uint8 [H, W, 3] as GIF or MP4 (by suffix), upscaled ``scale``× for viewing."""
+    import imageio
+
+    if not frames:
+        raise ValueError("write_video got no frames")
+    path = Path(path)
+    arr = np.stack([np.asarray(f, dtype=np.uint8) for f in frames])
+    if scale > 1:
+        arr = arr.repeat(scale, axis=1).repeat(scale, axis=2)
+    if path.suffix == ".gif":
+        imageio.mimsave(path, list(arr), duration=1000.0 / fps, loop=0)
+    elif path.suffix == ".mp4":
+        h, w = arr.shape[1:3]
+        arr = arr[:, : h - h % 16 or h, : w - w % 16 or w]
+        imageio.mimsave(path, list(arr), fps=fps, macro_block_size=1)
+    else:
+        raise ValueError(f"video format must be .gif or .mp4, got {path.suffix!r}")
+    return path

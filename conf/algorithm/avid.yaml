@@ -1,0 +1,32 @@
+# Algorithm 1 (stage-wise latent MPC with learned resets and feedback), paper values.
+_target_: avid_rl.learning.stagewise.algorithm_config
+alpha: 0.8                 # classifier threshold: query the oracle when C_stage > alpha
+K: 3                       # consecutive threshold misses before retraining and starting over
+attempt_steps: 30          # MPC steps per forward attempt
+reset_steps: null          # MPC steps per reset (null = attempt_steps)
+stop_on_threshold: true    # end an attempt as soon as C_stage > alpha
+explore_steps: 10          # EXPLORE: random moves after a "no"
+explore_queries: 3         # ... and this many oracle queries spread over them
+explore_scale: 0.5         # random action magnitude
+explore_negatives: true    # EXPLORE frames answered "no" become negatives too
+reset_after_failure: true  # after a "no", reset with C_{stage-1} (paper §IV-B text)
+reverse: true              # after the last stage, run the algorithm in reverse to stage 0
+reliable_passes: 2         # stop after this many consecutive clean forward passes
+seed: ${seed}
+progress: true
+retrain:
+  model_steps: 200         # world-model gradient steps per retraining
+  classifier_steps: 200    # classifier steps per retraining
+  every: 1                 # retrain on every n-th trigger (a "no" or K misses)
+  pool_size: 2000          # frames encoded as the classifiers' negatives pool
+budget:                    # stop at the first one spent; null = unlimited
+  images: 3000             # online images (paper: 3015 coffee, 1740 cup retrieval)
+  wall_time_s: null
+  passes: 10
+eval:
+  trials: 10               # paper: 10 trials per method and task
+  seed: 10000              # new seeds, disjoint from training
+  videos: 3
+  max_tries: null          # forward tries per stage at evaluation (null = K)
+  video_format: gif        # gif | mp4
+  fps: 10
