@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 from torchrl.envs import ParallelEnv, SerialEnv, StepCounter, TransformedEnv
@@ -52,7 +54,7 @@ def test_image_size_is_configurable() -> None:
 def test_serial_parallel_and_transformed() -> None:
     serial = SerialEnv(2, lambda: AvidEnv("coffee", "robot", seed=0))
     check_env_specs(serial, seed=0)
-    parallel = ParallelEnv(2, lambda: AvidEnv("cup_retrieval", "robot"))
+    parallel = ParallelEnv(2, functools.partial(AvidEnv, "cup_retrieval", "robot"))
     try:
         parallel.set_seed(0)
         td = parallel.rollout(3)
