@@ -1,0 +1,177 @@
+"""The paper's comparison methods (§V-A, Tables I and II), one ``method=`` each.
+
+``bc`` (behavioural cloning from robot demos), ``bco`` (BCO from robot demo
+observations), ``full_video`` (BCO on translated human demos), ``pixel_space``
+(visual-foresight planning with pixel classifiers, stage-wise), ``tcn`` (single-view TCN
+reward with AVID's world model and latent CEM). ``avid`` itself is run by the pipeline.
+
+``run_method(cfg, out_dir)`` is what the pipeline calls for any non-avid method: it
+loads the collected datasets (the pipeline's cached collect phase), builds the runner
+from ``cfg.method`` and writes ``results.json`` + ``trials.csv`` into ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from avid_rl.methods.common import (
+    RESULTS_FILE,
+    TRIALS_FILE,
+    DataBudget,
+    MethodRunner,
+    Translator,
+    TrialRecord,
+    build_results,
+    evaluate,
+    identity_translator,
+    wilson_interval,
+    write_results,
+)
+
+log = logging.getLogger("avid_rl.methods")
+
+# method name -> runner class path (the yaml's _target_ is authoritative; this is for code)
+RUNNERS: dict[str, str] = {
+    "bc": "avid_rl.methods.bc.BCRunner",
+    "bco": "avid_rl.methods.bco.BCORunner",
+    "full_video": "avid_rl.methods.full_video.FullVideoRunner",
+    "pixel_space": "avid_rl.methods.pixel_space.PixelSpaceRunner",
+    "tcn": "avid_rl.methods.tcn.TCNRunner",
+}
+# datasets each method reads (the Table I rows' sources)
+NEEDS: dict[str, tuple[str, ...]] = {
+    "bc": ("robot_demos",),
+    "bco": ("robot_demos", "robot_random"),
+    "full_video": ("human_demos", "human_random", "robot_random"),
+    "pixel_space": ("human_demos", "human_random", "robot_random"),
+    "tcn": ("human_demos", "robot_random"),
+}
+TRANSLATED = ("full_video", "pixel_space")  # methods that translate human demos
+
+
+def build_runner(method_cfg: Any) -> MethodRunner:
+    """Instantiate ``cfg.method`` (``_target_`` + hyperparameters) into a runner."""
+    from hydra.utils import instantiate
+
+    if isinstance(method_cfg, DictConfig):
+        method_cfg = OmegaConf.to_container(method_cfg, resolve=True)
+    method_cfg = dict(method_cfg)
+    name = method_cfg.get("name")
+    if "_target_" not in method_cfg:
+        if name not in RUNNERS:
+            raise ValueError(f"unknown method {name!r}; choose one of {sorted(RUNNERS)}")
+        method_cfg["_target_"] = RUNNERS[name]
+    from hydra.errors import InstantiationException
+
+    try:
+        runner = instantiate(method_cfg, _convert_="all")
+    except InstantiationException as err:  # surface the runner's own message (bad value)
+        cause = err.__cause__
+        if isinstance(cause, ValueError | TypeError):
+            raise type(cause)(f"method {name!r}: {cause}") from err
+        raise
+    if not isinstance(runner, MethodRunner):
+        raise TypeError(f"method {name!r}: {method_cfg['_target_']} is not a MethodRunner")
+    return runner
+
+
+def resolve_translator(cfg: DictConfig) -> tuple[Translator | None, str]:
+    """The human->robot translator for the run, and a label saying which one it is.
+
+    ``translator=identity`` (or no translator section) gives ``None`` (frames used as they
+    are). Otherwise the pipeline's cached translator phase, when it provides one
+    (``avid_rl.pipeline.load_translator(cfg)``), trains or loads it.
+    """
+    name = OmegaConf.select(cfg, "translator.name", default=None)
+    if name in (None, "identity"):
+        return None, "identity"
+    from avid_rl import pipeline
+
+    loader = getattr(pipeline, "load_translator", None)
+    if loader is None:
+        raise RuntimeError(
+            f"translator {name!r} requested but avid_rl.pipeline has no load_translator(cfg); "
+            "run with translator=identity")
+    return loader(cfg), str(name)
+
+
+def load_datasets(cfg: DictConfig, names: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The collected datasets (through the pipeline's cached collect phase)."""
+    from avid_rl.data.storage import FrameDataset
+    from avid_rl.pipeline import collect_phase
+
+    _, summary = collect_phase(cfg)
+    names = names or tuple(summary)
+    missing = [n for n in names if n not in summary]
+    if missing:
+        raise KeyError(f"collect phase produced {sorted(summary)}, not {missing}")
+    return {n: FrameDataset.load(summary[n]["path"]) for n in names}
+
+
+def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
+               translator: Translator | None = None) -> dict[str, Any]:
+    """Run the non-avid method ``cfg.method.name`` end to end into ``out_dir``.
+
+    ``out_dir`` defaults to Hydra's run folder (or ``.``). A failure writes a ``failed``
+    results.json there (the sweep tables report it) and re-raises.
+    """
+    if out_dir is None:
+        try:
+            from hydra.core.hydra_config import HydraConfig
+
+            out_dir = HydraConfig.get().runtime.output_dir
+        except ValueError:
+            out_dir = "."
+    out = Path(out_dir)
+    name = OmegaConf.select(cfg, "method.name")
+    try:
+        runner = build_runner(cfg.method)
+        if translator is None and name in TRANSLATED:
+            translator, label = resolve_translator(cfg)
+        else:
+            label = "given" if translator is not None else "none"
+        datasets = load_datasets(cfg, NEEDS.get(name))
+    except Exception as err:
+        _write_failure(cfg, out, err)
+        raise
+    log.info("method %s (translator: %s) -> %s", name, label, out)
+    return runner.run(cfg, datasets, out, translator=translator)
+
+
+def _write_failure(cfg: DictConfig, out: Path, err: BaseException) -> None:
+    """Record a run that failed before its runner started (bad config, no data)."""
+    name = str(OmegaConf.select(cfg, "method.name", default="?"))
+    assumptions = OmegaConf.select(cfg, "method.assumptions", default=None)
+    assumptions = (OmegaConf.to_container(assumptions) if assumptions is not None
+                   else dict.fromkeys(("stage_aware", "human_obs", "robot_obs",
+                                       "robot_actions"), False))
+    results = build_results(
+        method=name, task=str(OmegaConf.select(cfg, "task.name", default="?")),
+        preset=str(OmegaConf.select(cfg, "preset.name", default="?")),
+        seed=int(OmegaConf.select(cfg, "seed", default=0)),
+        num_stages=int(OmegaConf.select(cfg, "task.num_stages", default=0)), records=[],
+        budget=DataBudget(), assumptions=assumptions, status="failed",
+        error=f"{type(err).__name__}: {err}")
+    write_results(out, results, [])
+
+
+def runner_class(name: str) -> type[MethodRunner]:
+    """The runner class of method ``name`` (for docs and tests)."""
+    if name not in RUNNERS:
+        raise ValueError(f"unknown method {name!r}; choose one of {sorted(RUNNERS)}")
+    module, cls = RUNNERS[name].rsplit(".", 1)
+    return getattr(importlib.import_module(module), cls)
+
+
+__all__ = [
+    "NEEDS", "RESULTS_FILE", "RUNNERS", "TRIALS_FILE", "DataBudget", "MethodRunner",
+    "TrialRecord", "build_results", "build_runner", "evaluate", "identity_translator",
+    "load_datasets", "resolve_translator", "run_method", "runner_class", "wilson_interval",
+    "write_results",
+]

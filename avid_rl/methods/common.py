@@ -1,0 +1,552 @@
+"""What every comparison method shares: results schema, evaluation, small conv nets.
+
+A method is a :class:`MethodRunner` built from ``conf/method/<name>.yaml`` with
+``hydra.utils.instantiate``. ``run(cfg, datasets, out_dir)`` trains from the collected
+frame datasets, evaluates ``N`` trials in :class:`~avid_rl.envs.AvidEnv` on fresh seeds
+(strict ground-truth stages: the highest ``stage`` reached in the episode), and writes
+``results.json`` + ``trials.csv`` in the schema of ``docs/architecture.md`` ("Run results").
+The data budget is logged the way Table I of the paper counts it: demonstration,
+pretraining and online images.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+from tqdm.auto import tqdm
+
+from avid_rl import keys
+from avid_rl.data.storage import FrameDataset, check_writable, episode_bounds
+
+log = logging.getLogger("avid_rl.methods")
+
+RESULTS_FILE = "results.json"
+TRIALS_FILE = "trials.csv"
+ASSUMPTION_KEYS = ("stage_aware", "human_obs", "robot_obs", "robot_actions")
+# Evaluation seeds live far from the collection seeds (collect uses seed * 1_000_003 +
+# 100_000 * k for k = 1..4), so evaluation always sees new initial states.
+EVAL_SEED_OFFSET = 900_000
+DEFAULT_TRIALS = 10
+
+Translator = Callable[[torch.Tensor], torch.Tensor]  # uint8 [B,H,W,3] -> uint8 [B,H,W,3]
+EnvFactory = Callable[[int], Any]  # seed -> AvidEnv-like env (reset/step/num_stages/set_seed)
+
+
+class Policy(Protocol):
+    """A closed-loop controller: ``reset()`` per episode, ``__call__(obs) -> action [4]``."""
+
+    def reset(self) -> None: ...
+
+    def __call__(self, obs: TensorDictBase) -> torch.Tensor: ...
+
+
+def identity_translator(pixels: torch.Tensor) -> torch.Tensor:
+    """The no-op translator (``translator=identity``): human frames used as they are."""
+    return pixels
+
+
+# --------------------------------------------------------------------------- statistics
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion (sane at 0/n and n/n)."""
+    if trials < 0 or not 0 <= successes <= max(trials, 0):
+        raise ValueError(f"need 0 <= successes <= trials, got {successes} of {trials}")
+    if trials == 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass
+class DataBudget:
+    """Images a method used, counted as in Table I of the paper."""
+
+    demo: int = 0
+    pretraining: int = 0
+    online: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"demo": int(self.demo), "pretraining": int(self.pretraining),
+                "online": int(self.online)}
+
+
+@dataclass
+class TrialRecord:
+    """One evaluation trial: the highest stage reached and when each stage was first hit."""
+
+    trial: int
+    seed: int
+    stage: int
+    steps: int
+    num_stages: int
+    first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 if not
+    unrecoverable: bool = False
+    wall_s: float = 0.0
+
+    def row(self) -> dict[str, Any]:
+        """The trials.csv row (column names as in avid_rl.learning.evaluate, plus extras)."""
+        row: dict[str, Any] = {"trial": self.trial, "seed": self.seed,
+                               "stages_passed": self.stage}
+        for i in range(1, self.num_stages + 1):
+            row[f"stage{i}"] = int(self.stage >= i)
+        row.update(steps=self.steps, success=int(self.stage >= self.num_stages),
+                   unrecoverable=int(self.unrecoverable), wall_s=round(self.wall_s, 3))
+        for i in range(1, self.num_stages + 1):
+            row[f"first_step{i}"] = self.first_step[i - 1] if self.first_step else -1
+        return row
+
+
+def check_assumptions(assumptions: Mapping[str, Any], method: str) -> dict[str, bool]:
+    """The four Table I flags, all present and boolean."""
+    missing = [k for k in ASSUMPTION_KEYS if k not in assumptions]
+    if missing:
+        raise ValueError(f"method {method!r}: assumptions lack {missing} (need {ASSUMPTION_KEYS})")
+    extra = sorted(set(assumptions) - set(ASSUMPTION_KEYS))
+    if extra:
+        raise ValueError(f"method {method!r}: unknown assumptions {extra}")
+    return {k: bool(assumptions[k]) for k in ASSUMPTION_KEYS}
+
+
+def build_results(*, method: str, task: str, preset: str, seed: int, num_stages: int,
+                  records: Sequence[TrialRecord], budget: DataBudget,
+                  assumptions: Mapping[str, Any], status: str = "ok", error: str | None = None,
+                  wall_time_s: float = 0.0, key_presses: Mapping[str, int] | None = None,
+                  manual_interventions: int = 0, extra: Mapping[str, Any] | None = None
+                  ) -> dict[str, Any]:
+    """The ``results.json`` dict of docs/architecture.md from per-trial records."""
+    if status not in ("ok", "failed"):
+        raise ValueError(f"status must be 'ok' or 'failed', got {status!r}")
+    n = len(records)
+    successes = [sum(r.stage >= i for r in records) for i in range(1, num_stages + 1)]
+    kp = {"success": 0, "failure": 0, "total": 0, **dict(key_presses or {})}
+    out = {
+        "method": method, "task": task, "preset": preset, "seed": int(seed),
+        "status": status, "error": error, "num_stages": int(num_stages), "trials": n,
+        "successes": successes,
+        "success_rate": [s / n if n else 0.0 for s in successes],
+        "wilson_95": [list(wilson_interval(s, n)) for s in successes] if n else [],
+        "images": budget.as_dict(), "key_presses": {k: int(v) for k, v in kp.items()},
+        "manual_interventions": int(manual_interventions), "wall_time_s": float(wall_time_s),
+        "assumptions": check_assumptions(assumptions, method),
+    }
+    if extra:
+        out["extra"] = dict(extra)
+    return out
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any],
+                  records: Sequence[TrialRecord]) -> Path:
+    """Write ``results.json`` and ``trials.csv`` (one row per trial) atomically."""
+    out = check_writable(out_dir)
+    _atomic_write_text(out / RESULTS_FILE, json.dumps(results, indent=2, default=str))
+    rows = [r.row() for r in records]
+    num_stages = int(results.get("num_stages", 0))
+    header = list(rows[0]) if rows else list(TrialRecord(0, 0, 0, 0, num_stages).row())
+    tmp = out / (TRIALS_FILE + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, out / TRIALS_FILE)
+    return out / RESULTS_FILE
+
+
+# --------------------------------------------------------------------------- rollouts
+def eval_seeds(seed: int, trials: int, base: int | None = None) -> list[int]:
+    """Evaluation seeds ``base + i``: ``algorithm.eval.seed`` (AVID's, so every method
+    sees the same initial states) or, without it, a block disjoint from collection seeds."""
+    if base is None:
+        base = int(seed) * 1_000_003 + EVAL_SEED_OFFSET
+    return [int(base) + i for i in range(int(trials))]
+
+
+def rollout(env: Any, policy: Policy, max_steps: int, seed: int, record: bool = False
+            ) -> tuple[TrialRecord, TensorDict | None]:
+    """Run ``policy`` for up to ``max_steps`` in ``env`` from ``seed``.
+
+    Stops once every stage is reached (the stage is cumulative, later steps change
+    nothing) or when the policy sets ``finished``. With ``record`` the frames come back
+    in the storage layout (pixels, action, stage, step; episode 0), for online data.
+    """
+    start = time.perf_counter()
+    num_stages = int(env.num_stages)
+    env.set_seed(int(seed))
+    td = env.reset()
+    policy.reset()
+    first = [-1] * num_stages
+    pixels, actions, stages = [td.get(keys.PIXELS)], [], [int(td.get(keys.STAGE))]
+    steps = 0
+    for t in range(int(max_steps)):
+        if getattr(policy, "finished", False) or stages[-1] >= num_stages:
+            break
+        with torch.no_grad():
+            action = policy(td).detach().float().reshape(4).clamp(-1, 1)
+        td.set(keys.ACTION, action)
+        td = env.step(td).get("next")
+        steps = t + 1
+        stage = int(td.get(keys.STAGE))
+        for i in range(stages[-1], stage):
+            first[i] = steps
+        stages.append(stage)
+        if record:
+            pixels.append(td.get(keys.PIXELS))
+            actions.append(action)
+    unrec = bool(env.unrecoverable()) if hasattr(env, "unrecoverable") else False
+    rec = TrialRecord(trial=0, seed=int(seed), stage=max(stages), steps=steps,
+                      num_stages=num_stages, first_step=first, unrecoverable=unrec,
+                      wall_s=time.perf_counter() - start)
+    frames = None
+    if record:
+        n = len(pixels)
+        action = torch.zeros(n, 4)
+        if actions:
+            action[: n - 1] = torch.stack(actions)
+        stage_t = torch.tensor(stages[:n], dtype=torch.int64)
+        frames = TensorDict({
+            keys.PIXELS: torch.stack(pixels), keys.ACTION: action,
+            keys.EPISODE: torch.zeros(n, dtype=torch.int64), keys.STEP: torch.arange(n),
+            keys.STAGE: stage_t, keys.INSTRUCTION: torch.full((n,), -1, dtype=torch.int64),
+        }, batch_size=[n])
+    return rec, frames
+
+
+def evaluate(policy: Policy, env: Any, seeds: Sequence[int], max_steps: int,
+             desc: str = "evaluate") -> list[TrialRecord]:
+    """``len(seeds)`` trials, no feedback, strict ground-truth stages."""
+    records = []
+    for i, seed in enumerate(tqdm(seeds, desc=desc, unit="trial", leave=False)):
+        rec, _ = rollout(env, policy, max_steps, seed)
+        rec.trial = i
+        records.append(rec)
+    return records
+
+
+def collect_online(policy: Policy, env: Any, seeds: Sequence[int], max_steps: int
+                   ) -> TensorDict:
+    """Roll ``policy`` from each seed, recording every frame (online data); episodes 0..n-1."""
+    chunks = []
+    for i, seed in enumerate(seeds):
+        _, frames = rollout(env, policy, max_steps, seed, record=True)
+        frames.set(keys.EPISODE, torch.full_like(frames.get(keys.EPISODE), i))
+        chunks.append(frames)
+    return torch.cat(chunks)
+
+
+# --------------------------------------------------------------------------- data helpers
+def transition_index(dataset: FrameDataset) -> torch.Tensor:
+    """Indices ``t`` whose frame ``t + 1`` is in the same episode (valid (o, a, o') rows)."""
+    ep = dataset.frames.get(keys.EPISODE)
+    if ep.numel() < 2:
+        return torch.zeros(0, dtype=torch.long)
+    same = ep[1:] == ep[:-1]
+    return torch.nonzero(same).flatten()
+
+
+def episodes_of(dataset: FrameDataset) -> list[tuple[int, int]]:
+    """(start, stop) of each episode of a dataset."""
+    return episode_bounds(dataset.frames.get(keys.EPISODE))
+
+
+def pixels_of(dataset: FrameDataset) -> torch.Tensor:
+    """All pixels of a dataset as one in-memory uint8 tensor [N, H, W, 3]."""
+    return torch.as_tensor(dataset.frames.get(keys.PIXELS)).clone()
+
+
+def translate_all(pixels: torch.Tensor, translator: Translator | None, batch: int = 64
+                  ) -> torch.Tensor:
+    """Run ``translator`` over ``pixels`` in batches, checking it keeps uint8 [B, H, W, 3]."""
+    if translator is None:
+        return pixels
+    out = []
+    with torch.no_grad():
+        for i in range(0, pixels.shape[0], batch):
+            chunk = pixels[i:i + batch]
+            res = translator(chunk)
+            if res.dtype != torch.uint8 or tuple(res.shape) != tuple(chunk.shape):
+                raise ValueError(f"translator must map uint8 {tuple(chunk.shape)} to the same "
+                                 f"shape and dtype, got {res.dtype} {tuple(res.shape)}")
+            out.append(res.cpu())
+    return torch.cat(out) if out else pixels
+
+
+def require_dataset(datasets: Mapping[str, FrameDataset], name: str, method: str
+                    ) -> FrameDataset:
+    """``datasets[name]``, or a clear error naming what is missing."""
+    if name not in datasets:
+        raise KeyError(f"method {method!r} needs dataset {name!r}; got {sorted(datasets)}")
+    ds = datasets[name]
+    if len(ds) == 0:
+        raise ValueError(f"method {method!r}: dataset {name!r} is empty")
+    return ds
+
+
+# --------------------------------------------------------------------------- networks
+def to_net(pixels: torch.Tensor) -> torch.Tensor:
+    """uint8 ``[..., H, W, 3]`` -> float ``[N, 3, H, W]`` in [-0.5, 0.5]."""
+    if pixels.dtype != torch.uint8:
+        raise TypeError(f"pixels must be uint8 [..., H, W, 3], got {pixels.dtype}")
+    x = pixels.reshape(-1, *pixels.shape[-3:])
+    return x.permute(0, 3, 1, 2).float().div(255.0).sub(0.5)
+
+
+def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None
+                 ) -> torch.Tensor:
+    """DrQ-style augmentation: pad by ``pad`` (replicate) and crop back at a random offset."""
+    if pad <= 0:
+        return x
+    n, _, h, w = x.shape
+    padded = nn.functional.pad(x, (pad, pad, pad, pad), mode="replicate")
+    ox = torch.randint(0, 2 * pad + 1, (n,), generator=generator)
+    oy = torch.randint(0, 2 * pad + 1, (n,), generator=generator)
+    rows = (oy[:, None] + torch.arange(h)[None]).clamp(max=h + 2 * pad - 1)
+    cols = (ox[:, None] + torch.arange(w)[None]).clamp(max=w + 2 * pad - 1)
+    idx_n = torch.arange(n)[:, None, None]
+    return padded.permute(0, 2, 3, 1)[idx_n, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
+
+
+class ConvTrunk(nn.Module):
+    """Stride-2 conv stack from ``image_size`` down to 4×4, then a linear layer to ``out_dim``."""
+
+    def __init__(self, in_channels: int = 3, out_dim: int = 64, channels: int = 16,
+                 image_size: int = 64) -> None:
+        super().__init__()
+        if image_size < 8 or image_size & (image_size - 1):
+            raise ValueError(f"image_size must be a power of two >= 8, got {image_size}")
+        n_down = image_size.bit_length() - 3
+        layers: list[nn.Module] = []
+        c = in_channels
+        for i in range(n_down):
+            c_out = channels * min(2 ** i, 4)
+            layers += [nn.Conv2d(c, c_out, 4, 2, 1), nn.ReLU()]
+            c = c_out
+        self.convs = nn.Sequential(*layers)
+        self.head = nn.Linear(c * 16, out_dim)
+        self.out_dim = out_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.convs(x).flatten(1))
+
+
+class ConvPolicyNet(nn.Module):
+    """Pixels -> action mean in [-1, 1] (tanh) and a state-independent log-std."""
+
+    def __init__(self, action_dim: int = 4, channels: int = 16, hidden: int = 64,
+                 image_size: int = 64, in_frames: int = 1) -> None:
+        super().__init__()
+        self.trunk = ConvTrunk(3 * in_frames, hidden, channels, image_size)
+        self.mlp = nn.Sequential(nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, action_dim))
+        self.log_std = nn.Parameter(torch.zeros(action_dim))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.tanh(self.mlp(self.trunk(x))), self.log_std.clamp(-5, 2).expand(x.shape[0], -1)
+
+
+def regression_loss(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor,
+                    kind: str) -> torch.Tensor:
+    """``mse`` or Gaussian ``nll`` (learned diagonal std) of ``target`` under the policy."""
+    if kind == "mse":
+        return nn.functional.mse_loss(mean, target)
+    if kind == "nll":
+        return (0.5 * ((target - mean) / log_std.exp()) ** 2 + log_std).sum(-1).mean()
+    raise ValueError(f"loss must be 'mse' or 'nll', got {kind!r}")
+
+
+def fit_policy(net: ConvPolicyNet, obs: torch.Tensor, actions: torch.Tensor, *, steps: int,
+               batch_size: int, lr: float, loss: str, seed: int, augment_pad: int = 0,
+               desc: str = "bc") -> list[float]:
+    """Behavioural cloning of ``actions [N, 4]`` from uint8 ``obs [N, H, W, 3]``."""
+    if obs.shape[0] != actions.shape[0] or obs.shape[0] == 0:
+        raise ValueError(f"need as many (>0) observations as actions, got {obs.shape[0]} and "
+                         f"{actions.shape[0]}")
+    gen = torch.Generator().manual_seed(int(seed))
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    losses = []
+    net.train()
+    for _ in tqdm(range(int(steps)), desc=desc, unit="step", leave=False):
+        idx = torch.randint(0, obs.shape[0], (min(batch_size, obs.shape[0]),), generator=gen)
+        x = random_shift(to_net(obs[idx]), augment_pad, gen)
+        mean, log_std = net(x)
+        value = regression_loss(mean, log_std, actions[idx].float(), loss)
+        opt.zero_grad(set_to_none=True)
+        value.backward()
+        opt.step()
+        losses.append(float(value.detach()))
+    net.eval()
+    return losses
+
+
+class NetPolicy:
+    """Closed-loop policy from a :class:`ConvPolicyNet`: the mean action (deterministic)."""
+
+    def __init__(self, net: ConvPolicyNet, noise_std: float = 0.0, seed: int = 0) -> None:
+        self.net, self.noise_std = net, float(noise_std)
+        self.gen = torch.Generator().manual_seed(int(seed))
+
+    def reset(self) -> None:
+        """No per-episode state."""
+
+    @torch.no_grad()
+    def __call__(self, obs: TensorDictBase) -> torch.Tensor:
+        mean, _ = self.net(to_net(obs.get(keys.PIXELS)))
+        action = mean[0]
+        if self.noise_std > 0:
+            action = action + self.noise_std * torch.randn(action.shape, generator=self.gen)
+        return action.clamp(-1, 1)
+
+
+def save_checkpoint(state: Mapping[str, Any], path: str | os.PathLike) -> Path:
+    """``torch.save`` to a temp file then ``os.replace`` (``weights_only`` loadable)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(dict(state), tmp)
+    os.replace(tmp, path)
+    return path
+
+
+# --------------------------------------------------------------------------- the runner
+@dataclass
+class Trained:
+    """What a method's ``train`` hands to evaluation."""
+
+    policy: Policy
+    budget: DataBudget
+    extra: dict[str, Any] = field(default_factory=dict)
+    key_presses: dict[str, int] = field(default_factory=dict)
+    manual_interventions: int = 0
+
+
+def cfg_select(cfg: Any, key: str, default: Any = None) -> Any:
+    """``OmegaConf.select`` that also accepts plain dicts (tests) and missing sections."""
+    if isinstance(cfg, DictConfig):
+        value = OmegaConf.select(cfg, key, default=default)
+        return OmegaConf.to_container(value, resolve=True) if isinstance(value, DictConfig) \
+            else value
+    node: Any = cfg
+    for part in key.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return default
+        node = node[part]
+    return node
+
+
+def default_env_factory(cfg: Any) -> EnvFactory:
+    """Robot ``AvidEnv`` of the run's task and env settings (``avid_rl.envs.make_env``)."""
+    from avid_rl.envs.avid_env import make_env
+
+    def factory(seed: int) -> Any:
+        return make_env(cfg, embodiment="robot", seed=seed)
+
+    return factory
+
+
+class MethodRunner:
+    """Base of the comparison methods: train, evaluate, write results.
+
+    Subclasses set ``name`` and implement :meth:`train`. Hyperparameters come from the
+    method's yaml; ``eval`` = ``{trials, max_steps}`` (``null``: ``algorithm.eval.trials``
+    if the config has it, else 10; ``algorithm.eval.max_steps`` or ``task.demo_steps``).
+    ``preset_sizes`` is only read by the yaml's interpolations and ignored here.
+    """
+
+    name = "method"
+
+    def __init__(self, name: str | None = None, assumptions: Mapping[str, Any] | None = None,
+                 eval: Mapping[str, Any] | None = None, preset_sizes: Any = None,
+                 seed_offset: int = 0) -> None:
+        if name is not None and name != self.name:
+            raise ValueError(f"{type(self).__name__} runs method {self.name!r}, config says "
+                             f"{name!r}")
+        self.assumptions = check_assumptions(assumptions or {}, self.name)
+        self.eval_cfg = dict(eval or {})
+        self.seed_offset = int(seed_offset)
+
+    # -- subclass API
+    def train(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: Path, *,
+              translator: Translator | None, env: Any) -> Trained:  # pragma: no cover
+        raise NotImplementedError
+
+    # -- shared
+    def trials(self, cfg: Any) -> int:
+        n = self.eval_cfg.get("trials")
+        if n is None:
+            n = cfg_select(cfg, "algorithm.eval.trials", DEFAULT_TRIALS)
+        if int(n) < 1:
+            raise ValueError(f"evaluation trials must be >= 1, got {n}")
+        return int(n)
+
+    def max_steps(self, cfg: Any) -> int:
+        n = self.eval_cfg.get("max_steps")
+        if n is None:
+            n = cfg_select(cfg, "algorithm.eval.max_steps", None)
+        if n is None:
+            n = cfg_select(cfg, "task.demo_steps", None)
+        if n is None or int(n) < 1:
+            raise ValueError(f"method {self.name!r}: no evaluation horizon (set "
+                             f"method.eval.max_steps or task.demo_steps), got {n}")
+        return int(n)
+
+    def run(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: str | os.PathLike,
+            *, translator: Translator | None = None, env_factory: EnvFactory | None = None
+            ) -> dict[str, Any]:
+        """Train, evaluate and write ``results.json`` + ``trials.csv``; returns the results.
+
+        A failure still writes ``results.json`` (``status: failed`` with the error), so a
+        sweep's tables show the run as failed instead of dropping it; then it re-raises.
+        """
+        out = check_writable(out_dir)
+        start = time.perf_counter()
+        seed = int(cfg_select(cfg, "seed", 0))
+        torch.manual_seed(seed + self.seed_offset)
+        np.random.seed((seed + self.seed_offset) % 2**32)
+        common = dict(method=self.name, task=str(cfg_select(cfg, "task.name", "?")),
+                      preset=str(cfg_select(cfg, "preset.name", "?")), seed=seed,
+                      assumptions=self.assumptions)
+        num_stages = int(cfg_select(cfg, "task.num_stages", 0) or 0)
+        try:
+            factory = env_factory or default_env_factory(cfg)
+            env = factory(seed)
+            num_stages = int(env.num_stages)
+            trained = self.train(cfg, datasets, out, translator=translator, env=env)
+            base = cfg_select(cfg, "algorithm.eval.seed", None)
+            records = evaluate(trained.policy, env, eval_seeds(seed, self.trials(cfg), base),
+                               self.max_steps(cfg), desc=f"evaluate {self.name}")
+            results = build_results(
+                **common, num_stages=num_stages, records=records, budget=trained.budget,
+                wall_time_s=time.perf_counter() - start, key_presses=trained.key_presses,
+                manual_interventions=trained.manual_interventions, extra=trained.extra)
+            write_results(out, results, records)
+            log.info("%s: %s", self.name, results["success_rate"])
+            return results
+        except Exception as err:
+            results = build_results(
+                **common, num_stages=num_stages, records=[], budget=DataBudget(),
+                status="failed", error=f"{type(err).__name__}: {err}",
+                wall_time_s=time.perf_counter() - start,
+                extra={"traceback": traceback.format_exc(limit=20)})
+            write_results(out, results, [])
+            raise
+

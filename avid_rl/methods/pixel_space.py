@@ -1,0 +1,314 @@
+"""Pixel-space ablation: visual-foresight-style planning instead of latent planning.
+
+As AVID, it is stage-aware and uses translated instruction images: per-stage success
+classifiers ``C_0..C_S`` are trained on pixels (positives: the translated instruction
+frames of stage ``i`` of the human demos; negatives: random robot frames). But the model
+is an action-conditioned *pixel* predictor (a small conv encoder-decoder predicting the
+next frame from frame + action, trained on random robot data, as in deep visual
+foresight) and CEM optimises actions against ``log C_i`` of *predicted frames*. At
+evaluation the robot goes stage by stage: plan towards ``C_i`` for ``attempt_steps``
+steps; if ``C_i(frame) <= alpha`` afterwards, plan with ``C_{i-1}`` to reset and retry, up
+to ``max_attempts`` times. As in the paper the pixel model is not trained online.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from tqdm.auto import tqdm
+
+from avid_rl import keys
+from avid_rl.data.storage import FrameDataset
+from avid_rl.methods.bco import transitions
+from avid_rl.methods.common import (
+    ConvTrunk,
+    DataBudget,
+    MethodRunner,
+    Trained,
+    Translator,
+    cfg_select,
+    pixels_of,
+    random_shift,
+    require_dataset,
+    save_checkpoint,
+    to_net,
+    translate_all,
+)
+
+
+class PixelDynamics(nn.Module):
+    """Next-frame predictor ``f(o_t, a_t) -> o_{t+1}`` (float [-0.5, 0.5], residual, U-Net)."""
+
+    def __init__(self, action_dim: int = 4, channels: int = 16) -> None:
+        super().__init__()
+        c = channels
+        self.down1 = nn.Sequential(nn.Conv2d(3, c, 4, 2, 1), nn.ReLU())  # H/2
+        self.down2 = nn.Sequential(nn.Conv2d(c, 2 * c, 4, 2, 1), nn.ReLU())  # H/4
+        self.down3 = nn.Sequential(nn.Conv2d(2 * c, 4 * c, 4, 2, 1), nn.ReLU())  # H/8
+        self.action = nn.Linear(action_dim, 4 * c)
+        self.mid = nn.Sequential(nn.Conv2d(8 * c, 4 * c, 3, 1, 1), nn.ReLU())
+        self.up3 = nn.Sequential(nn.ConvTranspose2d(4 * c, 2 * c, 4, 2, 1), nn.ReLU())
+        self.up2 = nn.Sequential(nn.ConvTranspose2d(4 * c, c, 4, 2, 1), nn.ReLU())
+        self.up1 = nn.ConvTranspose2d(2 * c, 3, 4, 2, 1)
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``x`` float [N, 3, H, W] in [-0.5, 0.5], ``action`` [N, A] -> next frame, same range."""
+        h1 = self.down1(x)
+        h2 = self.down2(h1)
+        h3 = self.down3(h2)
+        a = self.action(action)[:, :, None, None].expand(-1, -1, *h3.shape[-2:])
+        h = self.mid(torch.cat([h3, a], 1))
+        h = self.up3(h)
+        h = self.up2(torch.cat([h, h2], 1))
+        return (x + self.up1(torch.cat([h, h1], 1))).clamp(-0.5, 0.5)
+
+
+class PixelStageClassifiers(nn.Module):
+    """``C_0..C_S`` on pixels: a shared conv trunk with one success logit per stage."""
+
+    def __init__(self, num_stages: int, channels: int = 16, hidden: int = 64,
+                 image_size: int = 64) -> None:
+        super().__init__()
+        self.num_stages = int(num_stages)
+        self.trunk = ConvTrunk(3, hidden, channels, image_size)
+        self.heads = nn.Sequential(nn.ReLU(), nn.Linear(hidden, num_stages + 1))
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """float [N, 3, H, W] -> logits [N, S + 1]."""
+        return self.heads(self.trunk(x))
+
+    def log_prob(self, x: torch.Tensor, stage: int) -> torch.Tensor:
+        """``log C_stage(x)`` [N]."""
+        if not 0 <= stage <= self.num_stages:
+            raise ValueError(f"stage must be in 0..{self.num_stages}, got {stage}")
+        return nn.functional.logsigmoid(self.logits(x)[:, stage])
+
+    def prob(self, x: torch.Tensor, stage: int) -> torch.Tensor:
+        return self.log_prob(x, stage).exp()
+
+
+def instruction_frames(pixels: torch.Tensor, instruction: torch.Tensor, num_stages: int
+                       ) -> dict[int, torch.Tensor]:
+    """Frames marked ``instruction == i`` for i = 0..S; a stage without any is an error."""
+    out = {}
+    for i in range(num_stages + 1):
+        sel = pixels[instruction == i]
+        if sel.shape[0] == 0:
+            raise ValueError(f"no instruction frame for stage {i} in the human demos")
+        out[i] = sel
+    return out
+
+
+def fit_classifiers(clf: PixelStageClassifiers, positives: Mapping[int, torch.Tensor],
+                    negatives: torch.Tensor, *, steps: int, batch_size: int, lr: float,
+                    augment_pad: int, seed: int) -> list[float]:
+    """Balanced BCE per head: ``positives[i]`` vs random robot frames (uint8)."""
+    gen = torch.Generator().manual_seed(int(seed))
+    opt = torch.optim.Adam(clf.parameters(), lr=lr)
+    half = max(1, batch_size // 2)
+    losses = []
+    clf.train()
+    for _ in tqdm(range(int(steps)), desc="pixel classifiers", unit="step", leave=False):
+        total = 0.0
+        for i, pos in positives.items():
+            p = pos[torch.randint(0, pos.shape[0], (half,), generator=gen)]
+            n = negatives[torch.randint(0, negatives.shape[0], (half,), generator=gen)]
+            x = random_shift(to_net(torch.cat([p, n])), augment_pad, gen)
+            y = torch.cat([torch.ones(half), torch.zeros(half)])
+            total = total + nn.functional.binary_cross_entropy_with_logits(clf.logits(x)[:, i], y)
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        opt.step()
+        losses.append(float(total.detach()))
+    clf.eval()
+    return losses
+
+
+def fit_dynamics(model: PixelDynamics, obs: torch.Tensor, actions: torch.Tensor,
+                 next_obs: torch.Tensor, *, steps: int, batch_size: int, lr: float, seed: int
+                 ) -> list[float]:
+    """MSE next-frame regression on random robot transitions."""
+    if obs.shape[0] == 0:
+        raise ValueError("pixel dynamics needs at least one transition")
+    gen = torch.Generator().manual_seed(int(seed))
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    losses = []
+    model.train()
+    for _ in tqdm(range(int(steps)), desc="pixel dynamics", unit="step", leave=False):
+        idx = torch.randint(0, obs.shape[0], (min(batch_size, obs.shape[0]),), generator=gen)
+        pred = model(to_net(obs[idx]), actions[idx])
+        loss = nn.functional.mse_loss(pred, to_net(next_obs[idx]))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    model.eval()
+    return losses
+
+
+class PixelCEM:
+    """CEM over action sequences scored by ``log C_stage`` of pixel-model predictions."""
+
+    def __init__(self, model: PixelDynamics, classifiers: PixelStageClassifiers,
+                 horizon: int = 5, num_candidates: int = 64, num_elites: int = 8,
+                 iterations: int = 3, init_std: float = 1.0, min_std: float = 0.05,
+                 reward_on: str = "last", seed: int = 0) -> None:
+        if not 1 <= num_elites <= num_candidates:
+            raise ValueError(f"num_elites must be in [1, {num_candidates}], got {num_elites}")
+        if reward_on not in ("all", "last"):
+            raise ValueError(f"reward_on must be 'all' or 'last', got {reward_on!r}")
+        self.model, self.classifiers = model, classifiers
+        self.horizon, self.num_candidates, self.num_elites = horizon, num_candidates, num_elites
+        self.iterations, self.init_std, self.min_std = iterations, init_std, min_std
+        self.reward_on = reward_on
+        self.gen = torch.Generator().manual_seed(int(seed))
+
+    @torch.no_grad()
+    def scores(self, frame: torch.Tensor, actions: torch.Tensor, stage: int) -> torch.Tensor:
+        """Predicted return [N] of ``actions [N, H, 4]`` from float ``frame [1, 3, H, W]``."""
+        x = frame.expand(actions.shape[0], -1, -1, -1)
+        total = torch.zeros(actions.shape[0])
+        for t in range(actions.shape[1]):
+            x = self.model(x, actions[:, t])
+            if self.reward_on == "all" or t == actions.shape[1] - 1:
+                total = total + self.classifiers.log_prob(x, stage)
+        return total
+
+    @torch.no_grad()
+    def plan(self, pixels: torch.Tensor, stage: int) -> torch.Tensor:
+        """Action sequence [H, 4] towards ``C_stage`` from uint8 ``pixels [H, W, 3]``."""
+        frame = to_net(pixels)
+        mean = torch.zeros(self.horizon, 4)
+        std = torch.full_like(mean, self.init_std)
+        for _ in range(self.iterations):
+            noise = torch.randn(self.num_candidates, self.horizon, 4, generator=self.gen)
+            cand = (mean + std * noise).clamp(-1, 1)
+            cand[0] = mean
+            s = self.scores(frame, cand, stage)
+            elites = cand[s.topk(self.num_elites).indices]
+            mean = elites.mean(0)
+            std = (elites.std(0) if self.num_elites > 1 else std).clamp(min=self.min_std)
+        return mean.clamp(-1, 1)
+
+
+class StageWisePixelPolicy:
+    """Forward-reset stage machine of AVID's evaluation, with pixel-space CEM."""
+
+    def __init__(self, planner: PixelCEM, num_stages: int, alpha: float, max_attempts: int,
+                 attempt_steps: int, replan_every: int = 1) -> None:
+        self.planner, self.num_stages = planner, int(num_stages)
+        self.alpha, self.max_attempts = float(alpha), int(max_attempts)
+        self.attempt_steps, self.replan_every = int(attempt_steps), max(1, int(replan_every))
+        self.log: list[dict[str, Any]] = []
+        self.reset()
+
+    def reset(self) -> None:
+        self.stage, self.attempt, self.resetting = 1, 0, False
+        self.phase_step, self.finished = 0, False
+        self._plan: torch.Tensor | None = None
+        self._plan_t = 0
+
+    def _target(self) -> int:
+        return self.stage - 1 if self.resetting else self.stage
+
+    def _end_phase(self, pixels: torch.Tensor) -> None:
+        if self.resetting:  # reset done: try the stage again
+            self.resetting, self.attempt = False, self.attempt + 1
+        else:
+            with torch.no_grad():
+                p = float(self.planner.classifiers.prob(to_net(pixels), self.stage)[0])
+            self.log.append({"stage": self.stage, "attempt": self.attempt, "prob": p})
+            if p > self.alpha:
+                self.stage, self.attempt = self.stage + 1, 0
+                self.finished = self.stage > self.num_stages
+            elif self.attempt + 1 >= self.max_attempts:
+                self.finished = True  # out of attempts: the trial ends here
+            else:
+                self.resetting = True
+        self.phase_step, self._plan = 0, None
+
+    def __call__(self, obs: TensorDictBase) -> torch.Tensor:
+        pixels = obs.get(keys.PIXELS)
+        if self.phase_step >= self.attempt_steps:
+            self._end_phase(pixels)
+        if self.finished:
+            return torch.zeros(4)
+        if self._plan is None or self._plan_t >= min(self.replan_every, self._plan.shape[0]):
+            self._plan, self._plan_t = self.planner.plan(pixels, self._target()), 0
+        action = self._plan[self._plan_t]
+        self._plan_t += 1
+        self.phase_step += 1
+        return action
+
+
+class PixelSpaceRunner(MethodRunner):
+    """Visual-foresight ablation: pixel dynamics + pixel classifiers + stage-wise CEM."""
+
+    name = "pixel_space"
+
+    def __init__(self, dynamics_steps: int = 2000, classifier_steps: int = 1000,
+                 batch_size: int = 32, lr: float = 1e-3, channels: int = 16, hidden: int = 64,
+                 augment_pad: int = 2, alpha: float = 0.8, max_attempts: int = 3,
+                 attempt_steps: int | None = None, replan_every: int = 1,
+                 planner: Mapping[str, Any] | None = None, **common: Any) -> None:
+        super().__init__(**common)
+        self.dynamics_steps, self.classifier_steps = int(dynamics_steps), int(classifier_steps)
+        self.batch_size, self.lr = int(batch_size), float(lr)
+        self.channels, self.hidden, self.augment_pad = int(channels), int(hidden), int(augment_pad)
+        if not 0.0 < float(alpha) < 1.0:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        self.alpha, self.max_attempts = float(alpha), int(max_attempts)
+        self.attempt_steps, self.replan_every = attempt_steps, int(replan_every)
+        self.planner_cfg = dict(planner or {})
+
+    def _attempt_steps(self, cfg: Any, num_stages: int) -> int:
+        if self.attempt_steps is not None:
+            return int(self.attempt_steps)
+        return math.ceil(int(cfg_select(cfg, "task.demo_steps", 60)) / max(1, num_stages))
+
+    def max_steps(self, cfg: Any) -> int:
+        """Unless set: room for every stage's K forward attempts and resets."""
+        if self.eval_cfg.get("max_steps") is not None:
+            return int(self.eval_cfg["max_steps"])
+        S = int(cfg_select(cfg, "task.num_stages", 1))
+        return S * self.max_attempts * 2 * self._attempt_steps(cfg, S)
+
+    def train(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: Path, *,
+              translator: Translator | None, env: Any) -> Trained:
+        seed = int(cfg_select(cfg, "seed", 0))
+        random = require_dataset(datasets, "robot_random", self.name)
+        human = require_dataset(datasets, "human_demos", self.name)
+        num_stages = int(env.num_stages)
+        obs, act, nxt = transitions(random)
+        size = int(obs.shape[-2])
+        dyn = PixelDynamics(4, self.channels)
+        dyn_losses = fit_dynamics(dyn, obs, act, nxt, steps=self.dynamics_steps,
+                                  batch_size=self.batch_size, lr=self.lr, seed=seed)
+        instr = torch.as_tensor(human.frames.get(keys.INSTRUCTION))
+        marked = instr >= 0
+        translated = translate_all(pixels_of(human)[marked], translator)
+        positives = instruction_frames(translated, instr[marked], num_stages)
+        clf = PixelStageClassifiers(num_stages, self.channels, self.hidden, size)
+        clf_losses = fit_classifiers(clf, positives, pixels_of(random),
+                                     steps=self.classifier_steps, batch_size=self.batch_size,
+                                     lr=self.lr, augment_pad=self.augment_pad, seed=seed + 1)
+        save_checkpoint({"dynamics": dyn.state_dict(), "classifiers": clf.state_dict()},
+                        out_dir / "pixel_space.pt")
+        attempt_steps = self._attempt_steps(cfg, num_stages)
+        planner = PixelCEM(dyn, clf, seed=seed, **self.planner_cfg)
+        policy = StageWisePixelPolicy(planner, num_stages, self.alpha, self.max_attempts,
+                                      int(attempt_steps), self.replan_every)
+        pretraining = len(random)
+        if translator is not None and "human_random" in datasets:
+            pretraining += len(datasets["human_random"])
+        return Trained(policy, DataBudget(demo=len(human), pretraining=pretraining, online=0),
+                       extra={"dynamics_loss": dyn_losses[-1] if dyn_losses else None,
+                              "classifier_loss": clf_losses[-1] if clf_losses else None,
+                              "attempt_steps": int(attempt_steps), "alpha": self.alpha,
+                              "max_attempts": self.max_attempts})

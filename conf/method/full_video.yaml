@@ -1,0 +1,26 @@
+# Full-video ablation: BCO on the *translated* human demos (the whole video, not just the
+# instruction images). Table I: human obs, not stage-aware.
+name: full_video
+_target_: avid_rl.methods.full_video.FullVideoRunner
+assumptions: {stage_aware: false, human_obs: true, robot_obs: false, robot_actions: false}
+preset_sizes:
+  smoke: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0,
+          eval_trials: 2, eval_steps: 8}
+  quick: {inverse_steps: 1500, policy_steps: 1500, online_iterations: 1, online_episodes: 5}
+  paper: {inverse_steps: 5000, policy_steps: 5000, online_iterations: 2, online_episodes: 10}
+inverse_steps: ${oc.select:method.preset_sizes.${preset.name}.inverse_steps,1500}
+policy_steps: ${oc.select:method.preset_sizes.${preset.name}.policy_steps,1500}
+batch_size: ${oc.select:method.preset_sizes.${preset.name}.batch_size,64}
+lr: 1.0e-3
+loss: mse
+channels: 16
+hidden: 64
+augment_pad: 2
+online_iterations: ${oc.select:method.preset_sizes.${preset.name}.online_iterations,0}
+online_episodes: ${oc.select:method.preset_sizes.${preset.name}.online_episodes,5}
+online_steps: null
+online_noise: 0.1
+translate_batch: 64
+eval:
+  trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
+  max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}
