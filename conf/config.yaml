@@ -33,7 +33,7 @@ env:
 # Data budgets (episodes of `steps` actions each; an episode holds steps + 1 frames).
 # The preset sets these; the paper's own budgets live in the task config (task.budget).
 data:
-  scripted_noise: 0.3
+  scripted_noise: 0.1
   human_demos: {episodes: 10, steps: "${task.demo_steps}"}
   human_random: {episodes: 5, steps: 30}
   robot_random:

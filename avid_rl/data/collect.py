@@ -57,10 +57,11 @@ class SmoothRandomPolicy:
 class ScriptedPolicy:
     """Adapter from :class:`avid_rl.sim.scripted.ScriptedController` to a collection policy."""
 
-    def __init__(self, task: str, embodiment: str, rng: np.random.Generator, noise: float):
+    def __init__(self, task: str, embodiment: str, seed: int, noise: float):
         from avid_rl.sim.scripted import ScriptedController
 
-        self.controller = ScriptedController(task, embodiment, rng, noise=noise)
+        self.controller = ScriptedController(task, embodiment, np.random.RandomState(seed),
+                                             noise=noise)
 
     def reset(self, env: AvidEnv) -> None:
         self.controller.reset(env.composer_env)
@@ -227,9 +228,7 @@ def collect_all(
             results[name] = _collect(
                 name,
                 envs,
-                lambda s, e=embodiment: ScriptedPolicy(
-                    cfg.task.name, e, np.random.default_rng(s), noise
-                ),
+                lambda s, e=embodiment: ScriptedPolicy(cfg.task.name, e, s, noise),
                 int(d.episodes),
                 int(d.steps),
                 seed,

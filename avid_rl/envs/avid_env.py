@@ -171,7 +171,7 @@ def make_env(
     max_steps: int | None = None,
 ) -> AvidEnv:
     """Build an :class:`AvidEnv` from the main config's ``task`` and ``env`` sections."""
-    task_kwargs = {k: v for k, v in dict(cfg.task).items() if k not in ("name", "num_stages")}
+    task_kwargs = dict(cfg.task.get("sim") or {})
     env_cfg = cfg.env
     return AvidEnv(
         task=cfg.task.name,

@@ -1,7 +1,9 @@
 name: coffee
 num_stages: 3
-# stage 3 variant: "above_button" (paper: gripper within 5 cm above the button) or "pressed"
-final_stage: above_button
+# keyword arguments of the composer task (avid_rl.sim.tasks.CoffeeTask)
+sim:
+  # stage 3: "above_button" (paper: gripper within 5 cm above the button) or "pressed"
+  final_stage: above_button
 # most actions a scripted demo may take (demos stop at the last stage)
 demo_steps: 60
 # The paper's data budgets for this task (Table I; §V-B)

@@ -1,6 +1,8 @@
 name: cup_retrieval
 num_stages: 5
-drawer_open_distance: 0.12
+# keyword arguments of the composer task (avid_rl.sim.tasks.CupRetrievalTask)
+sim:
+  drawer_open_distance: 0.12  # metres the drawer must be open for stage 2
 demo_steps: 80
 budget:
   human_demos: 20          # 600 demo images
