@@ -34,7 +34,7 @@ CHECKPOINT = "checkpoint.pt"
 DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, log_every=10,
-    checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, seed=0,
+    checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, pictures=True, seed=0,
     resume=True, device="cpu",
 )
 
@@ -138,21 +138,27 @@ def save_prediction_strips(model: WorldModel, seqs: TensorDictBase, path: str | 
 
 def _grid(rows: list[torch.Tensor], labels: list[str], path: str | os.PathLike, title: str
           ) -> Path:
+    """One canvas (frames tiled with 2-px gaps) in a single matplotlib axes: fast to draw."""
     n_rows, n_cols = len(rows), rows[0].shape[0]
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(1.1 * n_cols, 1.15 * n_rows + 0.4),
-                             squeeze=False)
-    for r, (row, label) in enumerate(zip(rows, labels, strict=True)):
+    h, w = rows[0].shape[1:3]
+    gap = 2
+    canvas = np.full((n_rows * (h + gap) - gap, n_cols * (w + gap) - gap, 3), 255, np.uint8)
+    for r, row in enumerate(rows):
         for c in range(n_cols):
-            ax = axes[r, c]
-            ax.imshow(np.asarray(row[c].cpu()))
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if c == 0:
-                ax.set_ylabel(label, fontsize=7)
-            if r == 0:
-                ax.set_title(f"t+{c}", fontsize=7)
+            canvas[r * (h + gap):r * (h + gap) + h, c * (w + gap):c * (w + gap) + w] = np.asarray(
+                row[c].cpu())
+    scale = max(1.0, 48 / h)
+    fig = plt.figure(figsize=(1.2 + canvas.shape[1] * scale / 80,
+                              0.5 + canvas.shape[0] * scale / 80))
+    ax = fig.add_axes((0.9 / fig.get_figwidth(), 0.05, 1 - 1.0 / fig.get_figwidth(), 0.85))
+    ax.imshow(canvas, interpolation="nearest")
+    ax.set_xticks([(w + gap) * c + w / 2 for c in range(n_cols)], [f"t+{c}" for c in range(n_cols)],
+                  fontsize=6)
+    ax.set_yticks([(h + gap) * r + h / 2 for r in range(n_rows)], labels, fontsize=6)
+    ax.tick_params(length=0)
+    for side in ax.spines.values():
+        side.set_visible(False)
     fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
     path = Path(path)
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=80)
@@ -204,6 +210,8 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
                          train_config={k: v for k, v in c.items() if k != "device"})
 
     def pictures() -> None:
+        if not c["pictures"]:
+            return
         model.eval()
         save_reconstructions(model, pics, out / f"reconstructions_{step:06d}.png")
         save_prediction_strips(model, pics, out / f"predictions_{step:06d}.png")

@@ -1,0 +1,16 @@
+# Per-stage success classifiers C_0..C_S on latents (AVID §III-C).
+build:
+  _target_: avid_rl.world_model.StageClassifiers
+  num_stages: ${task.num_stages}
+  latent_dim: ${world_model.build.latent_dim}
+  hidden: [64]                 # [] = logistic heads
+  lr: 1.0e-3
+  weight_decay: 1.0e-4
+  batch_size: 256              # half positives, half negatives (class-balanced)
+  steps: 500                   # default steps per fit()
+  noise_std: 0.0               # Gaussian latent noise as augmentation
+  other_positives_as_negatives: true
+  seed: ${seed}
+train:
+  steps: 500                   # steps per (re)fit in the stage-wise trainer
+  threshold: 0.5               # decision threshold for accuracy / precision-recall reports

@@ -1,0 +1,21 @@
+# Our latent CEM (fast, batched over envs x candidates). The model and the reward come at
+# runtime: instantiate(cfg.planner)(model=model, reward_fn=reward_fn).
+_target_: avid_rl.planners.LatentCEM
+_partial_: true
+action_dim: 4
+horizon: 10
+num_candidates: 1000
+num_elites: 100
+iterations: 5
+init_std: 1.0
+min_std: 0.05
+warm_start: true
+reward_on: all                 # all | last
+action_repeat: 1
+keep_mean: true
+action_low: -1.0
+action_high: 1.0
+fused: true
+matmul_dtype: auto             # bf16 dynamics MLP where the hardware has it, else float32
+compile: false
+seed: ${seed}

@@ -1,0 +1,32 @@
+# The structured latent variable model of AVID §III-B and its training.
+# Override e.g. `world_model.build.latent_dim=64 world_model.train.steps=5000`.
+build:
+  _target_: avid_rl.world_model.WorldModel
+  latent_dim: 32
+  action_dim: 4
+  image_size: ${env.image_size}
+  channels: 32                 # conv width of the first layer (doubles per layer, up to 8x)
+  dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
+  dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
+  residual_dynamics: true      # mu(s, a) = s + f(s, a)
+  min_std: 0.001
+train:
+  steps: 2000
+  batch_size: 16               # sequences per step
+  seq_len: 8                   # frames per sequence (SliceSampler slices within episodes)
+  lr: 6.0e-4
+  weight_decay: 0.0
+  grad_clip: 100.0
+  obs_std: 0.1                 # std of the Gaussian p(o | s) on pixels in [0, 1]
+  free_nats: 0.0               # 0 = the paper's ELBO exactly
+  kl_balance: null             # null = off; e.g. 0.8 for Dreamer-v2 KL balancing
+  kl_scale: 1.0
+  log_every: 10
+  checkpoint_every: 200
+  image_every: 500
+  prediction_k: 8              # open-loop steps in the prediction strips
+  num_pictures: 4
+  pictures: true               # write reconstruction / prediction-strip PNGs
+  seed: ${seed}
+  resume: true
+  device: ${device}

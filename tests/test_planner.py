@@ -1,0 +1,199 @@
+"""Planner contracts: toy problems with known optima, done masking, policy API, configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torch import nn
+
+from avid_rl.planners import LatentCEM, RandomPlanner, TorchRLCEM
+from avid_rl.world_model import WorldModel
+
+CONF = Path(__file__).resolve().parent.parent / "conf" / "planner"
+D = A = 4
+GAIN = 0.1
+OPT = torch.tensor([0.5, -0.3, 0.7, 0.0])  # the optimal first action from z0 = 0
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: on a shared 2-core machine, 2 threads thrash (8x slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+
+def linear_world_model() -> WorldModel:
+    """A WorldModel whose mean dynamics are exactly z' = z + GAIN * a (no hidden layers)."""
+    m = WorldModel(latent_dim=D, action_dim=A, image_size=16, channels=4, dynamics_hidden=[])
+    lin = m.dynamics_net.mean_net[0]
+    with torch.no_grad():
+        lin.weight.zero_()
+        lin.weight[:, D:] = GAIN * torch.eye(A)
+        lin.bias.zero_()
+    return m.eval()
+
+
+class LinearDynamics(nn.Module):
+    """The same dynamics as a plain module (exercises the unfused, generic path)."""
+
+    latent_dim = D
+
+    def transition(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return z + GAIN * a
+
+
+def quadratic_reward(goal: torch.Tensor):
+    return lambda z: -(z - goal).pow(2).sum(-1)
+
+
+# Reward on every step: reaching the goal at once (a_1 = OPT, then 0) is the unique optimum.
+GOAL = GAIN * OPT
+
+
+@pytest.mark.parametrize("model_kind,dtype", [("world_model", "float32"), ("plain", "float32"),
+                                              ("world_model", "bfloat16")])
+def test_cem_first_action_near_optimum(model_kind: str, dtype: str) -> None:
+    model = linear_world_model() if model_kind == "world_model" else LinearDynamics()
+    cem = LatentCEM(model, quadratic_reward(GOAL), action_dim=A, horizon=3, num_candidates=500,
+                    num_elites=50, iterations=15, init_std=0.5, min_std=0.01, matmul_dtype=dtype,
+                    seed=0)
+    assert cem.fused == (model_kind == "world_model")
+    plan = cem.plan(torch.zeros(1, D))
+    assert plan.shape == (1, 3, A)
+    assert torch.allclose(plan[0, 0], OPT, atol=0.08), plan[0, 0]
+    assert plan[0, 1:].abs().max() < 0.15  # nothing left to do after the first step
+
+
+def test_cem_batched_envs_each_get_their_own_optimum() -> None:
+    starts = torch.stack([torch.zeros(D), GAIN * torch.tensor([0.5, -0.3, 0.0, 0.0]),
+                          GAIN * torch.tensor([1.0, 0.0, 0.7, 0.5])])
+    cem = LatentCEM(linear_world_model(), quadratic_reward(GOAL), action_dim=A, horizon=3,
+                    num_candidates=500, num_elites=50, iterations=15, init_std=0.5,
+                    min_std=0.01, seed=1)
+    first = cem.plan(starts)[:, 0]
+    expected = (GOAL - starts) / GAIN
+    assert torch.allclose(first, expected, atol=0.08), (first, expected)
+
+
+def test_fused_rollout_matches_model_transition() -> None:
+    torch.manual_seed(0)
+    model = WorldModel(latent_dim=8, image_size=16, channels=4, dynamics_hidden=[32, 32]).eval()
+    cem = LatentCEM(model, lambda z: z.sum(-1), horizon=4, num_candidates=16, num_elites=4,
+                    action_repeat=2)
+    z0, acts = torch.randn(5, 8), torch.rand(5, 4, 4) * 2 - 1
+    out = torch.empty(5, 8, 8)
+    with torch.no_grad():
+        cem._rollout(z0, acts, out)
+        z, ref = z0, []
+        for t in range(8):
+            z = model.transition(z, acts[:, t // 2])
+            ref.append(z)
+    assert torch.allclose(out, torch.stack(ref, 1), atol=1e-5)
+
+
+def test_rewards_after_predicted_done_are_masked() -> None:
+    cem = LatentCEM(LinearDynamics(), lambda z: torch.ones(z.shape[:-1]), action_dim=A,
+                    horizon=5, num_candidates=2, num_elites=1,
+                    done_fn=lambda z: z[..., 0] > 0.5)
+    lat = torch.zeros(1, 2, 5, D)
+    lat[0, 0, 2:, 0] = 1.0  # candidate 0 is done from step 2 on; candidate 1 never
+    assert cem._returns(lat).tolist() == [[3.0, 5.0]]  # the done step's own reward is kept
+    cem.reward_on = "last"
+    cem.reward_fn = lambda z: z[..., 1]
+    lat[0, 0, 2, 1] = 7.0  # reward at the first done step
+    lat[0, 0, 4, 1] = -9.0  # after done: must be ignored
+    lat[0, 1, 4, 1] = 2.0
+    assert cem._returns(lat).tolist() == [[7.0, 2.0]]
+
+
+def test_done_masking_changes_the_plan() -> None:
+    # Reward +z0 each step, but being past z0 > 0.15 is "done" (episode over): with masking
+    # the planner cannot farm reward after done, so going right is still best but capped.
+    reward = lambda z: z[..., 0]  # noqa: E731
+    done = lambda z: z[..., 0] > 0.15  # noqa: E731
+    kw = dict(action_dim=A, horizon=4, num_candidates=300, num_elites=30, iterations=6, seed=0)
+    free = LatentCEM(LinearDynamics(), reward, **kw).plan(torch.zeros(1, D))
+    masked = LatentCEM(LinearDynamics(), reward, done_fn=done, **kw).plan(torch.zeros(1, D))
+    assert free[0, :, 0].min() > 0.8  # unmasked: push right on every step
+    # masked: total reward is capped once done; later steps stop mattering, so they are not
+    # all pinned to +1 as in the unmasked plan
+    assert masked[0, :, 0].min() < 0.8
+
+
+def test_policy_interface_warm_start_reset_and_repeat() -> None:
+    model = linear_world_model()
+    cem = LatentCEM(model, quadratic_reward(GOAL), action_dim=A, horizon=3, num_candidates=64,
+                    num_elites=8, iterations=2, action_repeat=2, seed=0)
+    td = TensorDict({"latent": torch.zeros(2, D)}, batch_size=[2])
+    a1 = cem(td)["action"].clone()
+    assert a1.shape == (2, A) and a1.abs().max() <= 1.0
+    assert cem._prev_plan is not None
+    a2 = cem(td)["action"]
+    assert torch.equal(a1, a2)  # held for action_repeat = 2 calls
+    cem.reset()
+    assert cem._prev_plan is None
+    one = TensorDict({"latent": torch.zeros(D)}, batch_size=[])
+    assert cem(one)["action"].shape == (A,)
+    cem.reset(torch.tensor([0]))  # partial reset keeps the other rows' warm start
+
+
+def test_pixels_in_key_encodes_first() -> None:
+    model = WorldModel(latent_dim=8, image_size=16, channels=4, dynamics_hidden=[16]).eval()
+    cem = LatentCEM(model, lambda z: -z.pow(2).sum(-1), horizon=2, num_candidates=16,
+                    num_elites=4, iterations=1, in_key="pixels")
+    td = TensorDict({"pixels": torch.randint(0, 255, (3, 16, 16, 3), dtype=torch.uint8)}, [3])
+    assert cem(td)["action"].shape == (3, 4)
+    with pytest.raises(ValueError, match="in_key"):
+        LatentCEM(model, lambda z: z.sum(-1), in_key="state")
+
+
+def test_bad_arguments_are_named() -> None:
+    m = LinearDynamics()
+    with pytest.raises(ValueError, match="num_elites"):
+        LatentCEM(m, lambda z: z.sum(-1), num_candidates=10, num_elites=20)
+    with pytest.raises(ValueError, match="reward_on"):
+        LatentCEM(m, lambda z: z.sum(-1), reward_on="sum")
+    with pytest.raises(ValueError, match="matmul_dtype"):
+        LatentCEM(m, lambda z: z.sum(-1), matmul_dtype="bfloat16")  # no fused path
+
+
+def test_torchrl_cem_reference_finds_the_optimum() -> None:
+    torch.manual_seed(0)
+    ref = TorchRLCEM(linear_world_model(), quadratic_reward(GOAL), action_dim=A, horizon=3,
+                     num_candidates=400, num_elites=40, iterations=8)
+    td = ref(TensorDict({"latent": torch.zeros(2, D)}, batch_size=[2]))
+    assert td["action"].shape == (2, A)
+    assert torch.allclose(td["action"], OPT.expand(2, A), atol=0.12), td["action"]
+    ref.reward_fn = quadratic_reward(torch.zeros(D))  # the stage changed: optimum is a = 0
+    a = ref.act(torch.zeros(1, D))
+    assert a.abs().max() < 0.12
+
+
+def test_random_planner_is_bounded_and_seeded() -> None:
+    a = RandomPlanner(action_dim=A, horizon=5, seed=3).plan(torch.zeros(7, D))
+    b = RandomPlanner(action_dim=A, horizon=5, seed=3).plan(torch.zeros(7, D))
+    assert a.shape == (7, 5, A) and torch.equal(a, b)
+    assert a.min() >= -1 and a.max() <= 1 and a.std() > 0.3
+
+
+@pytest.mark.parametrize("name,cls", [("cem", LatentCEM), ("torchrl_cem", TorchRLCEM),
+                                      ("random", RandomPlanner)])
+def test_hydra_configs_instantiate_partially(name: str, cls: type) -> None:
+    cfg = OmegaConf.create({"seed": 0, "planner": OmegaConf.load(CONF / f"{name}.yaml")})
+    cfg.planner.num_candidates = 32 if "num_candidates" in cfg.planner else None
+    if cfg.planner.num_candidates is None:
+        del cfg.planner["num_candidates"]
+    else:
+        cfg.planner.num_elites = 4
+    planner = instantiate(cfg.planner)(model=linear_world_model(), reward_fn=quadratic_reward(GOAL))
+    assert isinstance(planner, cls)
+    td = planner(TensorDict({"latent": torch.zeros(2, D)}, batch_size=[2]))
+    assert td["action"].shape == (2, A)

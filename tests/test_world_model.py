@@ -1,0 +1,267 @@
+"""World-model contracts: ELBO, training/resume/checkpoints, evaluation, transforms, classifiers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+from torchrl.objectives import LossModule
+
+from avid_rl.data.storage import save_frames
+from avid_rl.world_model import (
+    ClassifierReward,
+    LatentEncode,
+    StageClassifiers,
+    WorldModel,
+    WorldModelLoss,
+    accuracy,
+    evaluate_command,
+    evaluate_world_model,
+    gaussian_kl,
+    load_world_model,
+    moving_square_dataset,
+    precision_recall,
+    train_world_model,
+)
+from avid_rl.world_model.train import sample_sequences
+
+CONF = Path(__file__).resolve().parent.parent / "conf"
+SMALL = dict(latent_dim=8, image_size=32, channels=8, dynamics_hidden=[32, 32])
+TRAIN = dict(steps=40, batch_size=8, seq_len=6, log_every=5, checkpoint_every=20,
+             image_every=1000, prediction_k=4, num_pictures=2, pictures=False)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: on a shared 2-core machine, 2 threads thrash (8x slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+
+@pytest.fixture(scope="module")
+def squares():
+    return moving_square_dataset(num_episodes=6, length=12, image_size=32, seed=0)
+
+
+def test_api_shapes_and_bad_input() -> None:
+    m = WorldModel(**SMALL)
+    px = torch.randint(0, 255, (2, 3, 32, 32, 3), dtype=torch.uint8)
+    mean, std = m.encode(px)
+    assert mean.shape == std.shape == (2, 3, 8) and (std > 0).all()
+    assert m.decode(mean).shape == (2, 3, 3, 32, 32)
+    mu, sig = m.dynamics(mean, torch.zeros(2, 3, 4))
+    assert mu.shape == sig.shape == (2, 3, 8) and (sig > 0).all()
+    assert torch.allclose(m.transition(mean, torch.zeros(2, 3, 4)), mu)
+    with pytest.raises(ValueError, match="pixels"):
+        m.encode(torch.zeros(2, 64, 64, 3, dtype=torch.uint8))
+    with pytest.raises(TypeError, match="uint8"):
+        m.encode(torch.zeros(2, 32, 32, 3))
+    with pytest.raises(ValueError, match="image_size"):
+        WorldModel(image_size=48)
+
+
+def test_gaussian_kl_matches_torch_distributions() -> None:
+    from torch.distributions import Independent, Normal, kl_divergence
+
+    a, b, c, d = torch.randn(5, 3), torch.rand(5, 3) + 0.1, torch.randn(5, 3), torch.rand(5, 3) + .1
+    ref = kl_divergence(Independent(Normal(a, b), 1), Independent(Normal(c, d), 1))
+    assert torch.allclose(gaussian_kl(a, b, c, d), ref, atol=1e-5)
+
+
+def test_loss_module_keys_and_options(squares) -> None:
+    m = WorldModel(**SMALL)
+    loss = WorldModelLoss(m, free_nats=1.0, kl_balance=0.8)
+    assert isinstance(loss, LossModule)
+    seqs = sample_sequences(squares.sequence_buffer(5, 20), 4, 5)
+    out = loss(seqs)
+    assert {"loss_reconstruction", "loss_kl_init", "loss_kl_dynamics", "elbo"} <= set(out.keys())
+    total = sum(v for k, v in out.items() if k.startswith("loss_"))
+    total.backward()
+    assert m.dynamics_net.std_net[0].weight.grad is not None  # Sigma(s, a) is learned
+    assert m.encoder_net.head.weight.grad is not None
+    with pytest.raises(ValueError, match="kl_balance"):
+        WorldModelLoss(m, kl_balance=2.0)
+    with pytest.raises(ValueError, match="B, T"):
+        loss(seqs[0])
+
+
+def test_elbo_increases_and_artefacts_are_written(squares, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    m = WorldModel(**SMALL)
+    fixed = sample_sequences(squares.sequence_buffer(6, 48, torch.Generator().manual_seed(5)), 8, 6)
+    lossf = WorldModelLoss(m)
+    torch.manual_seed(1)
+    before = float(lossf(fixed)["elbo"])
+    result = train_world_model(m, squares, {**TRAIN, "steps": 50, "lr": 2e-3, "pictures": True},
+                               tmp_path)
+    torch.manual_seed(1)
+    after = float(lossf(fixed)["elbo"])
+    assert after > before + 100, (before, after)  # nats per frame; an untrained decoder is far off
+    assert result["step"] == 50
+    assert (tmp_path / "predictions_000050.png").is_file()
+    assert (tmp_path / "reconstructions_000050.png").is_file()
+    csvs = list(tmp_path.rglob("elbo.csv"))
+    assert csvs and len(csvs[0].read_text().splitlines()) == 10  # logged every 5 steps
+
+
+def test_checkpoint_round_trip_weights_only(squares, tmp_path: Path) -> None:
+    m = WorldModel(**SMALL)
+    train_world_model(m, squares, {**TRAIN, "steps": 3}, tmp_path)
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 3 and "optimizer" in state
+    back = load_world_model(tmp_path / "world_model.pt").eval()
+    m.eval()
+    px = squares.frames["pixels"][:4]
+    assert torch.equal(back.encode(px)[0], m.encode(px)[0])
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        load_world_model(tmp_path / "nowhere.pt")
+
+
+def test_resume_continues_step_count_and_trajectory(squares, tmp_path: Path) -> None:
+    cfg = {**TRAIN, "checkpoint_every": 3}
+    straight = WorldModel(**SMALL)
+    torch.manual_seed(0)
+    straight.load_state_dict(WorldModel(**SMALL).state_dict())
+    init = {k: v.clone() for k, v in straight.state_dict().items()}
+    train_world_model(straight, squares, {**cfg, "steps": 6}, tmp_path / "a")
+
+    part = WorldModel(**SMALL)
+    part.load_state_dict(init)
+    train_world_model(part, squares, {**cfg, "steps": 3}, tmp_path / "b")
+    resumed = WorldModel(**SMALL)
+    out = train_world_model(resumed, squares, {**cfg, "steps": 6}, tmp_path / "b")
+    assert out["step"] == 6
+    assert torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["step"] == 6
+    for k, v in straight.state_dict().items():
+        assert torch.allclose(v, resumed.state_dict()[k], atol=1e-5), k
+    with pytest.raises(ValueError, match="model config"):
+        train_world_model(WorldModel(**{**SMALL, "latent_dim": 4}), squares,
+                          {**cfg, "steps": 7}, tmp_path / "b")
+
+
+def test_evaluate_and_command(squares, tmp_path: Path) -> None:
+    m = WorldModel(**SMALL)
+    train_world_model(m, squares, {**TRAIN, "steps": 2}, tmp_path / "wm")
+    res = evaluate_world_model(m, squares, k=3)
+    for key in ("recon_mse", "pred_latent_mse", "pred_pixel_mse", "pred_pixel_mse_3"):
+        assert key in res and res[key] >= 0
+    save_frames(tmp_path / "held", squares.frames, {"kind": "test"})
+    evaluate_command(str(tmp_path / "wm" / "world_model.pt"), str(tmp_path / "held"), k=3,
+                     out=str(tmp_path / "ev"))
+    js = json.loads((tmp_path / "ev" / "world_model_eval.json").read_text())
+    assert js["k"] == 3 and js["windows"] > 0
+    assert len((tmp_path / "ev" / "world_model_eval.csv").read_text().splitlines()) == 4
+    with pytest.raises(ValueError, match="frames"):
+        evaluate_world_model(m, squares, k=40)
+
+
+def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
+    g = torch.Generator().manual_seed(0)
+    D = 6
+    centre = torch.zeros(D)
+    centre[0] = 2.0
+    pos = centre + 0.5 * torch.randn(40, D, generator=g)
+    neg = -centre + 0.5 * torch.randn(400, D, generator=g)
+    c = StageClassifiers(num_stages=2, latent_dim=D, hidden=[16], steps=150, seed=0)
+    c.add_positives(1, pos[:10])  # few positives, many negatives: the loss is balanced
+    c.set_background(neg[:300])
+    c.add_positives(2, neg[:5] * 0 + 5.0)  # stage 2 elsewhere (a negative for stage 1)
+    losses = c.fit()
+    assert torch.isnan(torch.tensor(losses[0]))  # stage 0 has no positives: left alone
+    acc = accuracy(c, 1, pos[10:], neg[300:])
+    assert acc["balanced_accuracy"] > 0.95, acc
+    lat = torch.cat([pos[10:], neg[300:]])
+    labels = torch.cat([torch.ones(30), torch.zeros(100)]).long()
+    pr = precision_recall(c, lat, labels, stage=1)
+    assert pr["precision"] > 0.9 and pr["recall"] > 0.9, pr
+    assert (c.log_prob(lat, 1) <= 0).all() and c.prob(lat, 1).shape == (130,)
+    c.add_negatives(1, pos[:1])
+    assert len(c.training_set(1)[1]) == 300 + 1 + 5
+    torch.save(c.state_dict(), tmp_path / "c.pt")
+    c2 = StageClassifiers(num_stages=2, latent_dim=D, hidden=[16])
+    c2.load_state_dict(torch.load(tmp_path / "c.pt", weights_only=True))
+    assert torch.equal(c2.logits(lat, 1), c.logits(lat, 1))
+    assert len(c2.positives[1]) == 10
+    with pytest.raises(ValueError, match="stage"):
+        c.prob(lat, 3)
+
+
+class PixelEnv(EnvBase):
+    """A tiny env emitting uint8 64×64×3 pixels (stands in for AvidEnv)."""
+
+    def __init__(self) -> None:
+        super().__init__(batch_size=torch.Size([]))
+        self.observation_spec = Composite(
+            pixels=Bounded(0, 255, (64, 64, 3), dtype=torch.uint8))
+        self.action_spec = Bounded(-1.0, 1.0, (4,))
+        self.reward_spec = Unbounded((1,))
+        self.t = 0
+
+    def _obs(self) -> torch.Tensor:
+        return torch.full((64, 64, 3), (self.t * 10) % 255, dtype=torch.uint8)
+
+    def _reset(self, tensordict=None):
+        self.t = 0
+        return TensorDict({"pixels": self._obs(), "done": torch.zeros(1, dtype=torch.bool),
+                           "terminated": torch.zeros(1, dtype=torch.bool)}, [])
+
+    def _step(self, tensordict):
+        self.t += 1
+        return TensorDict({"pixels": self._obs(), "reward": torch.zeros(1),
+                           "done": torch.zeros(1, dtype=torch.bool),
+                           "terminated": torch.zeros(1, dtype=torch.bool)}, [])
+
+    def _set_seed(self, seed):
+        return seed
+
+
+def test_transforms_in_transformed_env() -> None:
+    model = WorldModel(latent_dim=8, image_size=64, channels=4, dynamics_hidden=[16]).eval()
+    clf = StageClassifiers(num_stages=2, latent_dim=8)
+    reward = ClassifierReward(clf, stage=1)
+    env = TransformedEnv(PixelEnv(), LatentEncode(model))
+    env.append_transform(reward)
+    check_env_specs(env)
+    assert env.observation_spec["latent"].shape == (8,)
+    roll = env.rollout(4)
+    assert roll["latent"].shape == (4, 8) and roll["pixels"].dtype == torch.uint8
+    assert torch.allclose(roll["next", "reward"], clf.log_prob(roll["next", "latent"], 1)[:, None])
+    reward.stage = 2
+    roll2 = env.rollout(4)
+    assert torch.allclose(roll2["next", "reward"],
+                          clf.log_prob(roll2["next", "latent"], 2)[:, None])
+    with pytest.raises(ValueError, match="stage"):
+        reward.stage = 5
+    sample_env = TransformedEnv(PixelEnv(), LatentEncode(model, mode="sample"))
+    td = sample_env.reset()
+    assert not torch.equal(td["latent"], model.encode(td["pixels"])[0])
+    with pytest.raises(ValueError, match="mode"):
+        LatentEncode(model, mode="mode")
+
+
+def test_hydra_configs_build() -> None:
+    cfg = OmegaConf.create({
+        "seed": 0, "device": "cpu", "env": {"image_size": 32}, "task": {"num_stages": 3},
+        "world_model": OmegaConf.load(CONF / "world_model" / "default.yaml"),
+        "classifier": OmegaConf.load(CONF / "classifier" / "default.yaml"),
+    })
+    cfg.world_model.build.latent_dim = 16
+    model = instantiate(cfg.world_model.build)
+    assert isinstance(model, WorldModel) and model.latent_dim == 16 and model.image_size == 32
+    clf = instantiate(cfg.classifier.build)
+    assert clf.num_stages == 3 and clf.latent_dim == 16
+    train = OmegaConf.to_container(cfg.world_model.train, resolve=True)
+    from avid_rl.world_model.train import DEFAULT_TRAIN
+
+    assert set(train) == set(DEFAULT_TRAIN)
