@@ -44,7 +44,8 @@ class Embodiment:
     def before_step(self, physics, action: np.ndarray) -> None:
         self._action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
-    def before_substep(self, physics, dt: float) -> None:
+    def before_substep(self, physics, dt: float, last: bool = True) -> None:
+        """Advance one physics substep; ``last`` marks the substep before the frame."""
         raise NotImplementedError
 
     def ee_pos(self, physics) -> np.ndarray:
@@ -101,7 +102,7 @@ class RobotEmbodiment(Embodiment):
         super().before_step(physics, action)
         self.arm.set_grip(physics, bool(self._action[3] > 0))
 
-    def before_substep(self, physics, dt: float) -> None:
+    def before_substep(self, physics, dt: float, last: bool = True) -> None:
         target = self.arm.target_pos(physics) + self._action[:3] * self.max_speed * dt
         self.arm.set_target(physics, np.clip(target, self.low, self.high))
 
@@ -172,7 +173,7 @@ class HumanEmbodiment(Embodiment):
         self._offset = self.cup.bottom_pos(physics) - self._ee
         self._cup_quat = self.cup.quat(physics)
 
-    def before_substep(self, physics, dt: float) -> None:
+    def before_substep(self, physics, dt: float, last: bool = True) -> None:
         self._ee = np.clip(self._ee + self._action[:3] * self.max_speed * dt, self.low,
                            self.high)
         target = 1.0 if self._action[3] > 0 else 0.0
@@ -182,7 +183,8 @@ class HumanEmbodiment(Embodiment):
             self._try_grasp(physics)
         elif self._attached is not None and self._closure < 0.4:
             self._attached = None
-        self.arm.set_pose(physics, self._ee, self._closure)
+        if last:  # the arm collides with nothing: only the pose the camera sees matters
+            self.arm.set_pose(physics, self._ee, self._closure)
         self.carry(physics)
 
     def _try_grasp(self, physics) -> None:

@@ -162,10 +162,13 @@ class AvidTask(composer.Task):
             physics.step()
 
     def before_step(self, physics, action, random_state) -> None:
+        self._substep = 0
         self.embodiment.before_step(physics, action)
 
     def before_substep(self, physics, action, random_state) -> None:
-        self.embodiment.before_substep(physics, self.physics_timestep)
+        self._substep += 1
+        last = self._substep >= self.physics_steps_per_control_step
+        self.embodiment.before_substep(physics, self.physics_timestep, last=last)
 
     def after_step(self, physics, random_state) -> None:
         preds = self.stage_predicates(physics)

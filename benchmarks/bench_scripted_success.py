@@ -1,0 +1,67 @@
+"""Scripted-demo success rates (all stages) per task x embodiment, plus random actions.
+
+Run: .venv/bin/python benchmarks/bench_scripted_success.py [--episodes 50] [--max-speed 0.6]
+Each episode uses a fresh seed (env random_state and controller rng = seed). Also prints
+how often uniformly random robot actions reach stage 1 within the same step budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+import avid_rl  # noqa: F401  (MUJOCO_GL, import order)
+from avid_rl.sim import TASK_NAMES, make_composer_env
+from avid_rl.sim.scripted import ScriptedController, run_demo
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--max-steps", type=int, default=150)
+    parser.add_argument("--max-speed", type=float, default=0.6)
+    parser.add_argument("--noise", type=float, default=0.1)
+    args = parser.parse_args()
+    print("command:", " ".join([".venv/bin/python", *sys.argv]))
+    for task in TASK_NAMES:
+        for embodiment in ("robot", "human"):
+            env = make_composer_env(task, embodiment, random_state=0, max_speed=args.max_speed)
+            successes, lengths, stage_counts = 0, [], np.zeros(env.task.num_stages)
+            start = time.perf_counter()
+            for seed in tqdm(range(args.episodes), desc=f"{task}/{embodiment}", leave=False):
+                env._random_state = np.random.RandomState(seed)  # fresh seed, same build
+                ctrl = ScriptedController(task, embodiment, rng=seed, noise=args.noise)
+                _, actions, stages = run_demo(env, ctrl, args.max_steps)
+                final = int(stages[-1])
+                stage_counts[:final] += 1
+                if final == env.task.num_stages:
+                    successes += 1
+                    lengths.append(len(actions))
+            elapsed = time.perf_counter() - start
+            rate = successes / args.episodes
+            per_stage = ", ".join(f"{c / args.episodes:.2f}" for c in stage_counts)
+            mean_len = np.mean(lengths) if lengths else float("nan")
+            print(f"{task:14s} {embodiment:6s} all-stage success {rate:.2f} "
+                  f"({successes}/{args.episodes}); per-stage cumulative [{per_stage}]; "
+                  f"mean demo length {mean_len:.1f} steps; {elapsed:.1f} s")
+        env = make_composer_env(task, "robot", random_state=0, max_speed=args.max_speed)
+        rng = np.random.RandomState(12345)
+        reached = 0
+        for seed in range(args.episodes):
+            env._random_state = np.random.RandomState(10_000 + seed)
+            env.reset()
+            for _ in range(args.max_steps):
+                env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+                if env.task.stage >= 1:
+                    reached += 1
+                    break
+        print(f"{task:14s} random robot actions: stage-1 rate {reached / args.episodes:.2f} "
+              f"({reached}/{args.episodes}, {args.max_steps} steps each)")
+
+
+if __name__ == "__main__":
+    main()

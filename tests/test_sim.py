@@ -1,0 +1,154 @@
+"""Contracts of the simulated lab (avid_rl.sim): builds, observations, predicates, demos."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from avid_rl.sim import TASK_NAMES, make_composer_env, settings_for
+from avid_rl.sim.paired import render_paired
+from avid_rl.sim.scripted import ScriptedController, run_demo
+
+COMBOS = [(t, e) for t in TASK_NAMES for e in ("robot", "human")]
+_ENVS: dict = {}
+
+
+def env_for(task: str, embodiment: str, **kwargs):
+    """One cached env per configuration (building costs ~0.5 s)."""
+    key = (task, embodiment, tuple(sorted(kwargs.items())))
+    if key not in _ENVS:
+        _ENVS[key] = make_composer_env(task, embodiment, random_state=0, **kwargs)
+    return _ENVS[key]
+
+
+@pytest.mark.parametrize("task,embodiment", COMBOS)
+def test_env_builds_and_observes(task, embodiment):
+    env = env_for(task, embodiment)
+    ts = env.reset()
+    pixels = ts.observation["pixels"]
+    assert pixels.dtype == np.uint8 and pixels.shape == (64, 64, 3)
+    assert pixels.std() > 10, "the frame should show a scene, not a flat colour"
+    spec = env.action_spec()
+    assert spec.shape == (4,) and np.all(spec.minimum == -1) and np.all(spec.maximum == 1)
+    preds = env.task.stage_predicates(env.physics)
+    assert preds.dtype == np.bool_ and preds.shape == (env.task.num_stages,)
+    assert env.task.num_stages == {"coffee": 3, "cup_retrieval": 5}[task]
+    state = env.task.privileged_state(env.physics)
+    assert {k: v.shape for k, v in state.items()} == env.task.privileged_spec()
+    assert all(v.dtype == np.float32 for v in state.values())
+    ts = env.step(np.array([0.5, -0.5, 0.2, 1.0], np.float32))
+    assert ts.observation["pixels"].shape == (64, 64, 3)
+    assert not env.task.unrecoverable(env.physics)
+
+
+@pytest.mark.parametrize("embodiment", ["robot", "human"])
+def test_same_seed_same_pixels(embodiment):
+    actions = np.random.RandomState(1).uniform(-1, 1, (8, 4)).astype(np.float32)
+    runs = []
+    for _ in range(2):
+        env = make_composer_env("coffee", embodiment, random_state=7)
+        frames = [env.reset().observation["pixels"]]
+        frames += [env.step(a).observation["pixels"] for a in actions]
+        runs.append(np.stack(frames))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    other = make_composer_env("coffee", embodiment, random_state=8).reset()
+    assert not np.array_equal(other.observation["pixels"], runs[0][0])
+
+
+@pytest.mark.parametrize("task,embodiment", COMBOS)
+def test_scripted_demo_completes_all_stages(task, embodiment):
+    env = env_for(task, embodiment)
+    ctrl = ScriptedController(task, embodiment, rng=3, noise=0.1)
+    _, actions, stages = run_demo(env, ctrl, max_steps=150)
+    assert stages[-1] == env.task.num_stages, f"stopped at stage {stages[-1]} ({ctrl.waypoint})"
+    assert np.all(np.diff(stages) >= 0)
+    assert actions.dtype == np.float32 and np.all(np.abs(actions) <= 1)
+
+
+def test_pressed_final_stage_robot():
+    env = env_for("coffee", "robot", final_stage="pressed")
+    _, _, stages = run_demo(env, ScriptedController("coffee", "robot", rng=0), 150)
+    assert stages[-1] == 3
+    assert env.task.privileged_state(env.physics)["button_pos"][0] >= env.task.press_depth
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_settings_reset_cleanly(task):
+    env = env_for(task, "robot")
+    for setting in settings_for(task):
+        env = make_composer_env(task, "robot", setting=setting, random_state=2)
+        env.reset()
+        assert not env.task.unrecoverable(env.physics), setting
+        env.step(np.zeros(4, np.float32) + np.array([0, 0, 0, 1], np.float32))
+        state = env.task.privileged_state(env.physics)
+        if setting == "cup_in_gripper":
+            assert state["cup_grasped"][0] == 1.0
+            assert env.task.stage_predicates(env.physics)[3 if task == "cup_retrieval" else 0]
+
+
+def test_unrecoverable_when_cup_topples():
+    env = env_for("coffee", "robot")
+    env.reset()
+    half = np.sqrt(0.5)
+    env.task.cup.set_cup_pose(env.physics, [0.0, -0.1, 0.03], [half, half, 0.0, 0.0])
+    env.physics.forward()
+    assert env.task.unrecoverable(env.physics)
+
+
+def test_human_look_varies_per_episode():
+    env = env_for("coffee", "human")
+    geom = env.physics.model.name2id("human/palm", "geom")
+    colours = []
+    for _ in range(3):
+        env.reset()
+        colours.append(env.physics.model.geom_rgba[geom].copy())
+    assert not np.allclose(colours[0], colours[1]) or not np.allclose(colours[1], colours[2])
+
+
+def test_image_size_is_configurable():
+    env = make_composer_env("cup_retrieval", "robot", image_size=32, random_state=0)
+    assert env.reset().observation["pixels"].shape == (32, 32, 3)
+
+
+def test_paired_render_puts_gripper_at_hand():
+    human = env_for("cup_retrieval", "human")
+    robot = make_composer_env("cup_retrieval", "robot", random_state=5)
+    robot.reset()
+    ts = human.reset()
+    ctrl = ScriptedController("cup_retrieval", "human", rng=0)
+    ctrl.reset(human)
+    for _ in range(25):
+        ts = human.step(ctrl.act(ts))
+    image = render_paired(robot, human)
+    assert image.dtype == np.uint8 and image.shape == (64, 64, 3)
+    hand = human.task.embodiment.ee_pos(human.physics)
+    np.testing.assert_allclose(robot.task.embodiment.ee_pos(robot.physics), hand, atol=0.01)
+    np.testing.assert_allclose(robot.task.cabinet.drawer_open(robot.physics),
+                               human.task.cabinet.drawer_open(human.physics), atol=1e-6)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"task": "tea"}, "unknown task 'tea'.*coffee, cup_retrieval"),
+    ({"embodiment": "dog"}, "unknown embodiment 'dog'"),
+    ({"setting": "cup_on_moon"}, "unknown setting .*cup_on_moon.*default"),
+    ({"image_size": 0}, "image_size"),
+    ({"workspace_low": (0.1, 0, 0), "workspace_high": (0.0, 1, 1)}, "workspace_low must be <"),
+    ({"workspace_low": (np.nan, 0, 0)}, "finite"),
+    ({"workspace_low": (0, 0)}, "3 numbers"),
+    ({"final_stage": "sideways"}, "unknown final_stage"),
+    ({"control_timestep": 0.052}, "multiple of physics_timestep"),
+])
+def test_bad_inputs_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_composer_env(**kwargs)
+
+
+def test_settings_for_and_bad_task():
+    assert settings_for("coffee")[0] == "default" and "cup_in_machine" in settings_for("coffee")
+    assert "drawer_open" in settings_for("cup_retrieval")
+    with pytest.raises(ValueError, match="unknown task"):
+        settings_for("nope")
+    with pytest.raises(ValueError, match="drawer_open_distance"):
+        make_composer_env("cup_retrieval", drawer_open_distance=0.5)
+    with pytest.raises(ValueError, match="embodiment"):
+        ScriptedController("coffee", "robot").reset(env_for("coffee", "human"))
