@@ -17,6 +17,7 @@ from torchrl.envs.utils import check_env_specs
 
 import avid_rl  # noqa: F401
 from avid_rl import keys
+from avid_rl.cli import config_dir
 from avid_rl.translation import (
     CycleGAN,
     CycleGANTranslate,
@@ -266,7 +267,7 @@ def test_fidelity_report_csv(tmp_path) -> None:
 
 
 def test_translator_group_configs(tmp_path) -> None:
-    root = "conf/translator"
+    root = f"{config_dir()}/translator"
     identity = build_translator(OmegaConf.load(f"{root}/identity.yaml"))
     assert isinstance(identity, IdentityTranslator)
     cfg = OmegaConf.load(f"{root}/cyclegan.yaml")

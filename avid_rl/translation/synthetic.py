@@ -1,8 +1,9 @@
 """Synthetic paired human/robot images for tests, docs and benchmarks (no simulator).
 
-Each scene is a table-coloured background with a "cup" (a fixed-colour square) and an
-"effector" at random positions. In the human domain the effector is a skin-toned disc, in
-the robot domain a dark-grey square with a red stripe at the same place, so the pair
+Each scene is a table-coloured background with a "cup" (a white block) and an arm reaching
+down from the top edge to an effector, at random positions. In the human domain the arm is
+a blue sleeve ending in a skin-toned hand (disc); in the robot domain a thin grey link
+ending in a grey gripper (square) with a red stripe, at the same place, so the pair
 ``(human[i], robot[i])`` is the exact translation target of ``human[i]``.
 """
 
@@ -21,21 +22,24 @@ def paired_scenes(n: int, image_size: int = 64, seed: int = 0) -> tuple[torch.Te
     base = torch.tensor([150, 120, 90], dtype=torch.uint8)
     human = base.expand(n, s, s, 3).clone()
     robot = human.clone()
-    r = max(2, s // 10)
-    cup = torch.randint(r, s - 2 * r, (n, 2), generator=g)
+    r = max(2, s // 8)
+    cup = torch.randint(0, s - 2 * r, (n, 2), generator=g)
     eff = torch.randint(r, s - r, (n, 2), generator=g)
+    colour = {name: torch.tensor(c, dtype=torch.uint8) for name, c in {
+        "cup": (240, 240, 245), "sleeve": (40, 60, 150), "skin": (225, 170, 140),
+        "metal": (60, 60, 70), "accent": (200, 30, 30)}.items()}
     for i in range(n):
         cy, cx = cup[i].tolist()
         for img in (human, robot):
-            img[i, cy:cy + 2 * r, cx:cx + r + r // 2] = torch.tensor([240, 240, 245],
-                                                                     dtype=torch.uint8)
+            img[i, cy:cy + 2 * r, cx:cx + r + r // 2] = colour["cup"]
         ey, ex = eff[i].tolist()
-        disc = (yy - ey) ** 2 + (xx - ex) ** 2 <= r * r
-        human[i][disc] = torch.tensor([225, 170, 140], dtype=torch.uint8)
+        # the arm comes down from the top edge to the effector
+        human[i][(yy < ey) & ((xx - ex).abs() <= r // 2 + 1)] = colour["sleeve"]
+        robot[i][(yy < ey) & ((xx - ex).abs() <= max(1, r // 3))] = colour["metal"]
+        human[i][(yy - ey) ** 2 + (xx - ex) ** 2 <= r * r] = colour["skin"]
         box = ((yy - ey).abs() <= r) & ((xx - ex).abs() <= r)
-        robot[i][box] = torch.tensor([60, 60, 70], dtype=torch.uint8)
-        stripe = box & ((yy - ey).abs() <= max(1, r // 3))
-        robot[i][stripe] = torch.tensor([200, 30, 30], dtype=torch.uint8)
+        robot[i][box] = colour["metal"]
+        robot[i][box & ((yy - ey).abs() <= max(1, r // 3))] = colour["accent"]
     return human, robot
 
 
