@@ -431,4 +431,7 @@ def make_composer_env(task: str = "coffee", embodiment: str = "robot",
                          workspace_high=workspace_high, max_speed=max_speed, **task_kwargs)
     return composer.Environment(task_obj, time_limit=time_limit, random_state=random_state,
                                 strip_singleton_obs_buffer_dim=True,
-                                raise_exception_on_physics_error=False)
+                                raise_exception_on_physics_error=False,
+                                # every per-episode change is written into physics
+                                # (poses, colours), so one compile serves all episodes
+                                recompile_mjcf_every_episode=False)
