@@ -34,6 +34,7 @@ from avid_rl.translation import (
 )
 from avid_rl.translation import train as train_mod
 from avid_rl.translation.synthetic import paired_scenes, two_colour
+from avid_rl.translation.translators import PAIRED_STATE
 
 torch.set_num_threads(1)
 H = 16
@@ -284,23 +285,48 @@ def test_translator_group_configs(tmp_path) -> None:
     assert isinstance(oracle, OracleTranslator) and oracle.task == "coffee"
 
 
-def test_oracle_translator_calls_render_paired_lazily(monkeypatch) -> None:
+def test_oracle_translator_renders_paired_states_lazily(monkeypatch) -> None:
+    """Contract with avid_rl.sim (faked here): one robot env, apply_robot_state per frame."""
     frames = _demo_frames()
-    frames.set(keys.STATE, TensorDict({"hand_pos": torch.rand(12, 3)}, batch_size=[12]))
+    frames.set(PAIRED_STATE, TensorDict({"ee_pos": torch.rand(12, 3), "grip": torch.ones(12, 1)},
+                                        batch_size=[12]))
     with pytest.raises(RuntimeError, match="simulator state"):
         OracleTranslator("coffee")(frames[keys.PIXELS])
-    calls = []
+    built, applied = [], []
 
-    def render_paired(task, state, image_size=64, **kw):
-        calls.append((task, state.shape[0], image_size))
-        return torch.full((state.shape[0], image_size, image_size, 3), 7, dtype=torch.uint8)
+    class FakeEnv:
+        def __init__(self, task: str, image_size: int) -> None:
+            self.size, self.ee = image_size, None
+            self.physics = None
+            self.task = types.SimpleNamespace(camera=types.SimpleNamespace(render=self.render))
 
-    fake = types.ModuleType("avid_rl.sim.paired")
-    fake.render_paired = render_paired
-    monkeypatch.setitem(sys.modules, "avid_rl.sim.paired", fake)
+        def reset(self) -> None:
+            pass
+
+        def render(self, physics: object) -> torch.Tensor:
+            value = int(self.ee[0] * 100)
+            return torch.full((self.size, self.size, 3), value, dtype=torch.uint8).numpy()
+
+    def make_composer_env(task, embodiment, setting, image_size, **kw):
+        built.append((task, embodiment, setting, image_size))
+        return FakeEnv(task, image_size)
+
+    def apply_robot_state(env, state):
+        applied.append(sorted(state))
+        env.ee = state["ee_pos"]
+        return 0.0
+
+    monkeypatch.setitem(sys.modules, "avid_rl.sim",
+                        types.SimpleNamespace(make_composer_env=make_composer_env))
+    monkeypatch.setitem(sys.modules, "avid_rl.sim.paired",
+                        types.SimpleNamespace(apply_robot_state=apply_robot_state))
     images = instruction_images(frames, OracleTranslator("coffee", image_size=H))
-    assert calls == [("coffee", 6, H)] and int(images[2].float().mean()) == 7
-    bound = OracleTranslator("coffee", image_size=H, state=frames[keys.STATE])
+    assert built == [("coffee", "robot", "default", H)]  # built once, lazily
+    assert applied == [["ee_pos", "grip"]] * 6
+    marked = frames[frames[keys.INSTRUCTION] == 2]
+    expected = (marked[PAIRED_STATE]["ee_pos"][:, 0] * 100).long()
+    assert images[2][:, 0, 0, 0].long().tolist() == expected.tolist()
+    bound = OracleTranslator("coffee", image_size=H, state=frames[PAIRED_STATE])
     assert bound(frames[keys.PIXELS]).shape == (12, H, H, 3)
-    with pytest.raises(KeyError, match="privileged 'state'"):
-        OracleTranslator("coffee").translate_frames(frames.exclude(keys.STATE))
+    with pytest.raises(KeyError, match="paired_state"):
+        OracleTranslator("coffee").translate_frames(frames.exclude(PAIRED_STATE))

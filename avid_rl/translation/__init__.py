@@ -7,10 +7,12 @@ from avid_rl.translation.networks import CycleGAN, PatchDiscriminator, ResnetGen
 from avid_rl.translation.train import NonFiniteLossError, load_translator, train_cyclegan
 from avid_rl.translation.transform import CycleGANTranslate
 from avid_rl.translation.translators import (
+    PAIRED_STATE,
     IdentityTranslator,
     OracleTranslator,
     apply_translator,
     build_translator,
+    paired_state,
 )
 
 __all__ = [
@@ -18,6 +20,7 @@ __all__ = [
     "CycleGANTranslate",
     "IdentityTranslator",
     "NonFiniteLossError",
+    "PAIRED_STATE",
     "OracleTranslator",
     "PatchDiscriminator",
     "ResnetGenerator",
@@ -27,6 +30,7 @@ __all__ = [
     "instruction_images",
     "l1_error",
     "load_translator",
+    "paired_state",
     "psnr",
     "save_instruction_figure",
     "train_cyclegan",

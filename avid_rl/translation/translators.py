@@ -2,7 +2,7 @@
 
 Every translator maps uint8 ``[B, H, W, 3]`` human images to uint8 robot images. The oracle
 is special: a simulator can render the robot in the very state a human frame shows, so it
-needs the frames' privileged ``state`` rather than their pixels (``translate_frames``).
+needs the frames' recorded ``paired_state`` rather than their pixels (``translate_frames``).
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import nn
@@ -27,54 +28,96 @@ class IdentityTranslator(nn.Module):
         return pixels.clone()
 
 
+PAIRED_STATE = "paired_state"  # per-frame robot state for the oracle (see OracleTranslator)
+
+
+def paired_state(human_env: Any) -> dict[str, np.ndarray]:
+    """What the oracle needs to re-render a human frame as the robot: call it while recording.
+
+    ``human_env`` is a human-embodiment composer env (or an ``AvidEnv`` exposing ``.env``);
+    returns ``avid_rl.sim.paired.robot_state_from_human``'s float arrays (``ee_pos``,
+    ``grip``, ``holding_cup``, ``cup_qpos``, ``drawer_pos``, ``button_pos`` and the props'
+    frame positions). Stored per frame under ``paired_state`` it makes the frames
+    oracle-translatable later, without the human env.
+    """
+    from avid_rl.sim.paired import robot_state_from_human
+
+    env = getattr(human_env, "env", human_env)
+    state = robot_state_from_human(env.task, env.physics)
+    return {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
+
+
 class OracleTranslator(nn.Module):
     """Perfect translation: the robot rendered in each human frame's simulator state.
 
-    Calls ``avid_rl.sim.paired.render_paired(task, state, image_size=..., **render_kwargs)``
-    (imported lazily, so this module works without the simulator). ``state`` is the
-    privileged ``state`` sub-TensorDict ``[N]`` of the human frames; it may be given at
-    construction (then ``forward(pixels)`` returns the renders of those N states, in order)
-    or per call through :meth:`translate_frames`.
+    A simulator can put the Sawyer's gripper where the human hand is and copy every object
+    state (``avid_rl.sim.paired``); this is the upper-bound ablation and the target of the
+    fidelity metric. It reads the frames' ``paired_state`` entries (recorded with
+    :func:`paired_state` during collection), not their pixels: use
+    :meth:`translate_frames`, or construct it with ``state=`` (the ``paired_state``
+    TensorDict ``[N]`` of one human episode) and call it on that episode's ``N`` images.
+    The robot env (``avid_rl.sim.make_composer_env(task, "robot", ...)``) is built lazily on
+    first use, so importing this module never needs MuJoCo.
     """
 
     def __init__(self, task: str, image_size: int = 64, state: TensorDictBase | None = None,
-                 **render_kwargs: Any) -> None:
+                 setting: str = "default", state_key: str = PAIRED_STATE,
+                 **env_kwargs: Any) -> None:
         super().__init__()
-        self.task, self.image_size, self.render_kwargs = task, int(image_size), render_kwargs
+        self.task, self.image_size, self.setting = task, int(image_size), setting
+        self.state_key, self.env_kwargs = state_key, env_kwargs
         self.state = state
+        self._robot_env: Any = None
         self._cache: torch.Tensor | None = None
 
-    def _render(self, state: TensorDictBase) -> torch.Tensor:
-        try:
-            from avid_rl.sim.paired import render_paired
-        except ImportError as err:
-            raise ImportError("the oracle translator needs avid_rl.sim.paired.render_paired "
-                              f"(the simulator's paired renderer): {err}") from err
-        out = render_paired(self.task, state, image_size=self.image_size, **self.render_kwargs)
-        out = torch.as_tensor(out)
-        if out.dtype != torch.uint8 or out.shape[0] != state.shape[0]:
-            raise ValueError(f"render_paired returned {out.dtype} {tuple(out.shape)} for "
-                             f"{state.shape[0]} states; expected uint8 [N, H, W, 3]")
-        return out
+    def _env(self) -> Any:
+        if self._robot_env is None:
+            try:
+                from avid_rl.sim import make_composer_env
+            except ImportError as err:
+                raise ImportError(f"the oracle translator needs the simulator (avid_rl.sim): "
+                                  f"{err}") from err
+            self._robot_env = make_composer_env(self.task, embodiment="robot",
+                                                setting=self.setting,
+                                                image_size=self.image_size, **self.env_kwargs)
+            self._robot_env.reset()
+        return self._robot_env
+
+    def render_states(self, state: TensorDictBase) -> torch.Tensor:
+        """uint8 ``[N, H, W, 3]``: the robot env rendered in each of ``N`` paired states."""
+        from avid_rl.sim.paired import apply_robot_state
+
+        env = self._env()
+        flat = state.reshape(-1)
+        out = []
+        for i in range(flat.shape[0]):
+            entry = {k: v.detach().cpu().double().numpy()
+                     for k, v in flat[i].items(include_nested=False, leaves_only=True)}
+            apply_robot_state(env, entry)
+            out.append(torch.from_numpy(np.ascontiguousarray(env.task.camera.render(env.physics))))
+        if not out:
+            return torch.zeros(0, self.image_size, self.image_size, 3, dtype=torch.uint8)
+        return torch.stack(out).reshape(*state.shape, *out[0].shape)
 
     def translate_frames(self, frames: TensorDictBase) -> torch.Tensor:
-        """Paired robot renders for flat human frames carrying privileged ``state``."""
-        state = frames.get(keys.STATE, None)
+        """Paired robot renders for flat human frames carrying ``paired_state``."""
+        state = frames.get(self.state_key, None)
         if state is None:
-            raise KeyError("oracle translation needs the frames' privileged 'state' "
-                           "(real videos have none: use translator=cyclegan or identity)")
-        return self._render(state)
+            raise KeyError(f"oracle translation needs the frames' {self.state_key!r} entries "
+                           "(recorded with avid_rl.translation.paired_state during simulated "
+                           "collection; real videos have none: use translator=cyclegan)")
+        return self.render_states(state)
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         if self.state is None:
             raise RuntimeError("OracleTranslator renders from simulator state, not pixels: "
-                               "construct it with state=frames['state'] or call "
+                               f"construct it with state=frames[{self.state_key!r}] or call "
                                "translate_frames(frames)")
         if pixels.shape[0] != self.state.shape[0]:
             raise ValueError(f"OracleTranslator was built for {self.state.shape[0]} frames, "
                              f"got {pixels.shape[0]} images")
         if self._cache is None:
-            self._cache = self._render(self.state)
+            self._cache = self.render_states(self.state)
         return self._cache.clone().to(pixels.device)
 
 
