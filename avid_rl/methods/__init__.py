@@ -13,6 +13,7 @@ from ``cfg.method`` and writes ``results.json`` + ``trials.csv`` into ``out_dir`
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import os
 from pathlib import Path
@@ -61,7 +62,7 @@ def build_runner(method_cfg: Any) -> MethodRunner:
 
     if isinstance(method_cfg, DictConfig):
         method_cfg = OmegaConf.to_container(method_cfg, resolve=True)
-    method_cfg = dict(method_cfg)
+    method_cfg = {k: v for k, v in dict(method_cfg).items() if k != "raise_errors"}
     name = method_cfg.get("name")
     if "_target_" not in method_cfg:
         if name not in RUNNERS:
@@ -119,7 +120,10 @@ def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
     """Run the non-avid method ``cfg.method.name`` end to end into ``out_dir``.
 
     ``out_dir`` defaults to Hydra's run folder (or ``.``). A failure writes a ``failed``
-    results.json there (the sweep tables report it) and re-raises.
+    results.json there (the sweep tables report it) and re-raises, unless
+    ``method.raise_errors`` is false: sweeps set that (``++method.raise_errors=false``) so
+    one failed job neither aborts a basic-launcher sweep nor gets its siblings cancelled
+    by submitit; the failed results.json is then returned.
     """
     if out_dir is None:
         try:
@@ -139,9 +143,18 @@ def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
         datasets = load_datasets(cfg, NEEDS.get(name))
     except Exception as err:
         _write_failure(cfg, out, err)
-        raise
+        if OmegaConf.select(cfg, "method.raise_errors", default=True):
+            raise
+        log.exception("method %s failed before training; recorded in %s", name, out)
+        return json.loads((out / RESULTS_FILE).read_text())
     log.info("method %s (translator: %s) -> %s", name, label, out)
-    return runner.run(cfg, datasets, out, translator=translator)
+    try:
+        return runner.run(cfg, datasets, out, translator=translator)
+    except Exception:
+        if OmegaConf.select(cfg, "method.raise_errors", default=True):
+            raise
+        log.exception("method %s failed; recorded in %s", name, out / RESULTS_FILE)
+        return json.loads((out / RESULTS_FILE).read_text())
 
 
 def _write_failure(cfg: DictConfig, out: Path, err: BaseException) -> None:

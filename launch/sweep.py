@@ -1,0 +1,134 @@
+"""The paper's comparison sweep: methods × tasks × seeds as one Hydra multirun, then tables.
+
+    python launch/sweep.py                               # smoke preset, submitit_local
+    python launch/sweep.py --preset quick --seeds 0,1,2 --launcher joblib
+    python launch/sweep.py --methods bc,bco --tasks coffee -- algorithm.eval.trials=4
+    python launch/sweep.py --launcher submitit_slurm -- hydra.launcher.partition=gpu
+
+Steps: (1) warm the shared, cached pipeline phases (``job=collect``, and the translator /
+world-model jobs when the pipeline has them) once per task and seed, one after another,
+so parallel jobs never race to build the same cache entry; (2) run
+``avid-rl -m method=... task=... seed=... preset=... +launcher=<launcher>`` into the sweep
+folder (one run folder per override combination, ``hydra.job.override_dirname``);
+(3) ``launch/aggregate.py`` on it (Tables I and II as markdown + CSV, a bar plot).
+Jobs get ``++method.raise_errors=false``: a failing method writes a ``failed`` results.json
+and returns, so it neither stops the sweep nor gets sibling jobs cancelled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import aggregate  # noqa: E402
+
+METHODS = ("avid", "bc", "bco", "full_video", "pixel_space", "tcn")
+TASKS = ("coffee", "cup_retrieval")
+LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm", "ray")
+WARM_JOBS = ("collect", "translator", "world_model")  # shared phases, when JOBS has them
+
+
+def _csv(value: str) -> list[str]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("empty list")
+    return items
+
+
+def avid_rl_command() -> list[str]:
+    """The ``avid-rl`` entry point (the console script, or ``python -m avid_rl.cli``)."""
+    return [sys.executable, "-m", "avid_rl.cli"]
+
+
+def warm_jobs() -> list[str]:
+    """Which of the shared phases the pipeline can run as a job."""
+    from avid_rl.pipeline import JOBS
+
+    return [j for j in WARM_JOBS if j in JOBS]
+
+
+def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence[str],
+                   preset: str, launcher: str, sweep_dir: Path, overrides: Sequence[str],
+                   warm: bool = True) -> tuple[list[list[str]], list[str]]:
+    """(warm-up commands, the multirun command) for the sweep."""
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; choose from {METHODS}")
+    if launcher not in LAUNCHERS:
+        raise ValueError(f"unknown launcher {launcher!r}; choose one of {LAUNCHERS}")
+    base = avid_rl_command()
+    pre = []
+    if warm:
+        for job in warm_jobs():
+            for task in tasks:
+                for seed in seeds:
+                    run_dir = sweep_dir / ".warm" / f"{job}-{task}-seed{seed}"
+                    pre.append([*base, f"job={job}", f"task={task}", f"seed={seed}",
+                                f"preset={preset}", f"hydra.run.dir={run_dir}", *overrides])
+    multirun = [*base, "-m", f"method={','.join(methods)}", f"task={','.join(tasks)}",
+                f"seed={','.join(seeds)}", f"preset={preset}", f"+launcher={launcher}",
+                f"hydra.sweep.dir={sweep_dir}",
+                "hydra.job.config.override_dirname.exclude_keys=[launcher]",
+                "++method.raise_errors=false", *overrides]
+    return pre, multirun
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Arguments after -- are passed to every avid-rl job.")
+    ap.add_argument("--methods", type=_csv, default=list(METHODS))
+    ap.add_argument("--tasks", type=_csv, default=list(TASKS))
+    ap.add_argument("--seeds", type=_csv, default=["0"])
+    ap.add_argument("--preset", default="smoke", help="smoke | quick | paper")
+    ap.add_argument("--launcher", default="submitit_local", choices=LAUNCHERS)
+    ap.add_argument("--sweep-dir", type=Path, default=None,
+                    help="default: outputs/sweeps/<preset>-<timestamp>")
+    ap.add_argument("--no-warm", action="store_true", help="skip warming the shared phases")
+    ap.add_argument("--dry-run", action="store_true", help="print the commands only")
+    ap.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job")
+    args = ap.parse_args(argv)
+    sweep_dir = (args.sweep_dir or Path("outputs/sweeps") /
+                 f"{args.preset}-{time.strftime('%Y-%m-%d_%H-%M-%S')}").resolve()
+    pre, multirun = build_commands(args.methods, args.tasks, args.seeds, args.preset,
+                                   args.launcher, sweep_dir, args.overrides, not args.no_warm)
+    if args.dry_run:
+        for cmd in [*pre, multirun]:
+            print(" ".join(cmd))
+        return 0
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")  # parallel jobs: one thread each by default
+    env.setdefault("HYDRA_FULL_ERROR", "1")
+    for cmd in pre:
+        print("+", " ".join(cmd), flush=True)
+        rc = subprocess.call(cmd, env=env)
+        if rc:
+            print(f"sweep: warming the cache failed (exit {rc}); jobs would fail too",
+                  file=sys.stderr)
+            return rc
+    print("+", " ".join(multirun), flush=True)
+    rc = subprocess.call(multirun, env=env)
+    if rc:
+        print(f"sweep: the multirun exited with {rc}; aggregating what it left",
+              file=sys.stderr)
+    try:
+        summary = aggregate.aggregate(sweep_dir)
+    except FileNotFoundError as err:
+        print(f"sweep: nothing to aggregate: {err}", file=sys.stderr)
+        return rc or 2
+    print(summary["table2"])
+    print(summary["table1"])
+    print(f"{summary['runs']} runs, {summary['failed']} failed -> {summary['out_dir']}")
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
