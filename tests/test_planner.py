@@ -89,14 +89,20 @@ def test_fused_rollout_matches_model_transition() -> None:
     cem = LatentCEM(model, lambda z: z.sum(-1), horizon=4, num_candidates=16, num_elites=4,
                     action_repeat=2)
     z0, acts = torch.randn(5, 8), torch.rand(5, 4, 4) * 2 - 1
-    out = torch.empty(5, 8, 8)
+    out = torch.empty(8, 5, 8)  # [L, M, D]
     with torch.no_grad():
         cem._rollout(z0, acts, out)
         z, ref = z0, []
         for t in range(8):
             z = model.transition(z, acts[:, t // 2])
             ref.append(z)
-    assert torch.allclose(out, torch.stack(ref, 1), atol=1e-5)
+    assert torch.allclose(out, torch.stack(ref, 0), atol=1e-5)
+    bf = LatentCEM(model, lambda z: z.sum(-1), horizon=4, num_candidates=16, num_elites=4,
+                   action_repeat=2, matmul_dtype="bfloat16")
+    out_bf = torch.empty(8, 5, 8)
+    with torch.no_grad():
+        bf._rollout(z0, acts, out_bf, bf._weights(torch.bfloat16))
+    assert torch.allclose(out_bf, out, atol=0.1)
 
 
 def test_rewards_after_predicted_done_are_masked() -> None:

@@ -181,20 +181,22 @@ class LatentCEM(LatentPlannerBase):
 
     def _rollout(self, z0: torch.Tensor, actions: torch.Tensor, out: torch.Tensor,
                  wts: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> torch.Tensor:
-        """Mean-dynamics rollout. ``z0 [M, D]``, ``actions [M, H, A]`` -> ``out [M, L, D]``.
+        """Mean-dynamics rollout. ``z0 [M, D]``, ``actions [M, H, A]`` -> ``out [L, M, D]``.
 
-        The fused path keeps the layer-1 input ``[z_t, a_t]`` in one preallocated buffer
-        and writes every layer with ``addmm(out=...)`` + an in-place activation; with a
-        bfloat16 matmul dtype the latent state itself stays float32 (only the MLP runs in
-        bf16), so residual steps do not accumulate bf16 rounding.
+        The fused path splits layer 1 into its latent and action halves (two ``addmm``s
+        reading ``z_t`` and the strided ``a_t`` in place, so nothing is concatenated or
+        copied) and writes every layer with ``addmm(out=...)`` + an in-place activation into
+        preallocated buffers; ``z_{t+1}`` is written straight into ``out[t]``. With a
+        bfloat16 matmul dtype the latents themselves stay float32 (only the MLP runs in bf16),
+        so residual steps do not accumulate bf16 rounding.
         """
         r = self.action_repeat
-        L = out.shape[1]
+        L = out.shape[0]
         if not self.fused:
             z = z0
             for t in range(L):
                 z = self.model.transition(z, actions[:, t // r])
-                out[:, t] = z
+                out[t] = z
             return out
         _, act_mods, residual = _fusable_mlp(self.model)
         acts = [_INPLACE[type(m)] for m in act_mods]
@@ -205,39 +207,44 @@ class LatentCEM(LatentPlannerBase):
                 and all(type(m) in _ONEDNN_ATTR for m in act_mods) and _onednn_linear_available()):
             return self._rollout_onednn(z0, actions, out, wts, act_mods, residual)
         M, D = z0.shape
-        x = self._buf("x", (M, D + actions.shape[-1]), wts[0][0])  # [z_t, a_t]
-        hbufs = [self._buf(f"h{i}", (M, w.shape[1]), w) for i, (w, _) in enumerate(wts)]
         same = mm_dtype == z0.dtype
-        z = x[:, :D] if same else self._buf("z", (M, D), z0)
-        z.copy_(z0)
+        if not same:
+            actions = actions.to(mm_dtype)
+        hbufs = [self._buf(f"h{i}", (M, w.shape[1]), w) for i, (w, _) in enumerate(wts)]
+        zin = None if same else self._buf("zin", (M, D), wts[0][0])
+        (w1, b1), rest = wts[0], wts[1:]
+        w1z, w1a = w1[:D], w1[D:]
+        z = z0
         for t in range(L):
-            x[:, D:].copy_(actions[:, t // r])
-            if not same:
-                x[:, :D].copy_(z)
-            h = x
-            for (w_t, b), act_, hb in zip(wts[:-1], acts, hbufs, strict=False):
-                h = act_(torch.addmm(b, h, w_t, out=hb))
-            w_t, b = wts[-1]
-            delta = torch.addmm(b, h, w_t, out=hbufs[-1])
+            if zin is not None:
+                zin.copy_(z)
+            h = torch.addmm(b1, actions[:, t // r], w1a, out=hbufs[0])
+            h.addmm_(z if zin is None else zin, w1z)
+            if rest:
+                h = acts[0](h)
+            for i, (w_t, b) in enumerate(rest):
+                target = out[t] if (i == len(rest) - 1 and same) else hbufs[i + 1]
+                h = torch.addmm(b, h, w_t, out=target)
+                if i < len(rest) - 1:
+                    h = acts[i + 1](h)
+            if h.data_ptr() != out[t].data_ptr():
+                out[t].copy_(h)
             if residual:
-                z.add_(delta)
-            else:
-                z.copy_(delta)
-            out[:, t].copy_(z)
+                out[t].add_(z)
+            z = out[t]
         return out
 
     def _rollout_onednn(self, z0: torch.Tensor, actions: torch.Tensor, out: torch.Tensor,
                         wts: list[tuple[torch.Tensor, torch.Tensor]], act_mods: list[nn.Module],
                         residual: bool) -> torch.Tensor:
         """bf16 CPU rollout with oneDNN's fused linear+ReLU (~25% faster than addmm + relu_)."""
-        r, L = self.action_repeat, out.shape[1]
+        r, L = self.action_repeat, out.shape[0]
         M, D = z0.shape
         lin = torch.ops.mkldnn._linear_pointwise
         ws = [(w_t.t(), b) for w_t, b in wts]  # oneDNN wants [out, in]
         attrs = [_ONEDNN_ATTR[type(m)] for m in act_mods]
         x = self._buf("x", (M, D + actions.shape[-1]), ws[0][0])
-        z = self._buf("z", (M, D), z0)
-        z.copy_(z0)
+        z = z0
         for t in range(L):
             x[:, D:].copy_(actions[:, t // r])
             x[:, :D].copy_(z)
@@ -247,10 +254,10 @@ class LatentCEM(LatentPlannerBase):
             w, b = ws[-1]
             delta = lin(h, w, b, "none", [], "")
             if residual:
-                z.add_(delta)
+                torch.add(z, delta, out=out[t])
             else:
-                z.copy_(delta)
-            out[:, t].copy_(z)
+                out[t].copy_(delta)
+            z = out[t]
         return out
 
     def _returns(self, latents: torch.Tensor) -> torch.Tensor:
@@ -287,7 +294,7 @@ class LatentCEM(LatentPlannerBase):
         std = torch.full_like(mean, self.init_std)
         noise = self._buf("noise", (B, N, H, A), latent)
         actions = self._buf("actions", (B, N, H, A), latent)
-        latents = self._buf("latents", (B * N, L, D), latent)
+        latents = self._buf("latents", (L, B * N, D), latent)
         z0 = latent.unsqueeze(1).expand(B, N, D).reshape(B * N, D)
         wts = self._weights(self._matmul_dtype(latent)) if self.fused else None
         if latent.device.type != "cpu" and self.generator.device != latent.device:
@@ -300,7 +307,7 @@ class LatentCEM(LatentPlannerBase):
                 actions[:, 0] = mean
             actions.clamp_(self.action_low, self.action_high)
             self._rollout_fn(z0, actions.view(B * N, H, A), latents, wts)
-            scores = self._returns(latents.view(B, N, L, D))
+            scores = self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3))
             elite_idx = scores.topk(K, dim=1).indices  # [B, K]
             elites = actions.gather(1, elite_idx[:, :, None, None].expand(B, K, H, A))
             mean = elites.mean(1)
