@@ -65,7 +65,7 @@ def rpy_to_quat(rpy) -> np.ndarray:
 class Sawyer(composer.Entity):
     """Arm + gripper. ``install(arena)`` adds the mocap target and the weld."""
 
-    def _build(self, base_pos=(0.0, 0.62, 0.0), base_yaw: float = -np.pi / 2) -> None:
+    def _build(self, base_pos=(0.0, 0.62, -0.12), base_yaw: float = -np.pi / 2) -> None:
         root = mjcf.RootElement(model="sawyer")
         self._mjcf_root = root
         root.default.joint.damping = 4.0
