@@ -116,8 +116,10 @@ class KernelClassifiers(nn.Module):
     """
 
     def __init__(self, positives: dict[int, list[float]], bandwidth: float = 0.02,
-                 pool_weight: float = 0.2, max_labels: int = 256, tail: float = 0.01) -> None:
+                 pool_weight: float = 0.2, max_labels: int = 256, tail: float = 0.01,
+                 max_pool: int = 128) -> None:
         super().__init__()
+        self.max_pool = max_pool
         self.tail = tail
         self.num_stages = max(positives)
         self.bandwidth, self.pool_weight, self.max_labels = bandwidth, pool_weight, max_labels
@@ -155,7 +157,10 @@ class KernelClassifiers(nn.Module):
         self._add(f"neg_{stage}", latents)
 
     def fit(self, negatives_pool: torch.Tensor, steps: int) -> None:
-        self.pool = negatives_pool.reshape(-1, negatives_pool.shape[-1])[:, :1].float().clone()
+        pool = negatives_pool.reshape(-1, negatives_pool.shape[-1])[:, :1].float()
+        if pool.shape[0] > self.max_pool:  # evenly thinned: keeps planning cheap
+            pool = pool[torch.linspace(0, pool.shape[0] - 1, self.max_pool).long()]
+        self.pool = pool.clone()
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> Any:
         for name, value in state.items():  # label buffers change length as labels arrive
@@ -171,7 +176,7 @@ class LineSearchPlanner:
     returned (a tiny, deterministic stand-in for latent CEM).
     """
 
-    def __init__(self, model: PointModel, candidates: int = 21, horizon: int = 6,
+    def __init__(self, model: PointModel, candidates: int = 11, horizon: int = 5,
                  action_dim: int = 4) -> None:
         self.model, self.horizon, self.action_dim = model, horizon, action_dim
         values = torch.linspace(-1.0, 1.0, candidates)

@@ -1,0 +1,347 @@
+"""Algorithm 1's stage machine on tiny deterministic stand-ins; checkpoint/resume exactness."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from avid_rl.learning.explore import query_schedule
+from avid_rl.learning.oracles import FeedbackOracle, NoisyOracle, SimOracle
+from avid_rl.learning.stagewise import (
+    AlgorithmConfig,
+    Classifiers,
+    Env,
+    Model,
+    Planner,
+    StageWiseTrainer,
+    load_checkpoint,
+)
+from avid_rl.learning.toy import KernelClassifiers, LineSearchPlanner, PointModel, make_toy
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class FixedClassifiers(KernelClassifiers):
+    """Returns ``level`` for every stage; records calls (planning, labels, fits)."""
+
+    def __init__(self, num_stages: int, level: float) -> None:
+        super().__init__({s: [0.0] for s in range(num_stages + 1)})
+        self.level = level
+        self.calls: list[tuple[str, int]] = []
+        self.fits = 0
+
+    def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
+        return torch.full((latent.reshape(-1, latent.shape[-1]).shape[0],), self.level)
+
+    def add_positives(self, stage: int, latents: torch.Tensor) -> None:
+        self.calls.append(("pos", stage))
+
+    def add_negatives(self, stage: int, latents: torch.Tensor) -> None:
+        self.calls.append(("neg", stage))
+
+    def fit(self, negatives_pool: torch.Tensor, steps: int) -> None:
+        self.fits += 1
+
+
+class CountingModel(PointModel):
+    def __init__(self) -> None:
+        super().__init__()
+        self.fit_sizes: list[int] = []
+
+    def fit(self, frames, steps: int) -> None:
+        self.fit_sizes.append(frames.shape[0])
+        super().fit(frames, steps)
+
+
+class AnswerList(FeedbackOracle):
+    """Answers from a list (then ``default``), whatever the frame shows."""
+
+    def __init__(self, answers: list[bool], default: bool = True) -> None:
+        super().__init__()
+        self.answers, self.default = list(answers), default
+        self.asked: list[tuple[int, str, bool]] = []
+
+    def answer(self, frame, stage, attempt, prob, *, kind, reverse, truth):
+        self.asked.append((stage, kind, reverse))
+        return self.answers.pop(0) if self.answers else self.default
+
+
+def small_cfg(**kw) -> AlgorithmConfig:
+    base = dict(attempt_steps=4, explore_steps=3, explore_queries=3, stop_on_threshold=False,
+                progress=False, retrain={"model_steps": 1, "classifier_steps": 1},
+                budget={"passes": None})
+    base.update(kw)
+    return AlgorithmConfig(**base)
+
+
+def machine(tmp_path, level: float, answers: list[bool], **kw):
+    world = make_toy()[0]
+    model = CountingModel()
+    clf = FixedClassifiers(world.num_stages, level)
+    oracle = AnswerList(answers)
+    tr = StageWiseTrainer(world, model, clf, LineSearchPlanner(model), oracle, small_cfg(**kw),
+                          tmp_path / "run")
+    return tr, model, clf, oracle
+
+
+def attempt_log(tr: StageWiseTrainer) -> list[dict]:
+    return [json.loads(x) for x in (tr.run_dir / "attempts.jsonl").read_text().splitlines()]
+
+
+def test_stand_ins_satisfy_protocols() -> None:
+    world, model, clf, planner = make_toy()
+    assert isinstance(world, Env) and isinstance(model, Model)
+    assert isinstance(clf, Classifiers) and isinstance(planner, Planner)
+
+
+def test_success_moves_on_then_reverse_pass(tmp_path) -> None:
+    tr, model, clf, oracle = machine(tmp_path, level=0.9, answers=[])
+    outcomes = [tr.run_attempt() for _ in range(6)]
+    assert outcomes == ["success"] * 6
+    # forward 1, 2, 3, then reverse back to 2, 1, 0: one pass
+    assert [(s, r) for s, _, r in oracle.asked] == [(1, False), (2, False), (3, False),
+                                                   (2, True), (1, True), (0, True)]
+    assert tr.counters["pass"] == 1 and tr.stage == 1 and not tr.reverse
+    assert {s: len(v) for s, v in tr.goal_images.items()} == {0: 1, 1: 2, 2: 2, 3: 1}
+    assert ("pos", 3) in clf.calls and not any(c[0] == "neg" for c in clf.calls)
+    assert model.fit_sizes == [] and clf.fits == 0  # no retraining on success
+    assert len(tr) == 6 * 4  # every executed transition is in the dataset
+    assert tr.counters["clean_streak"] == 1
+    tr.close()
+
+
+def test_failure_triggers_explore_negative_retrain_and_reset(tmp_path) -> None:
+    # attempt query "no"; EXPLORE's 3 queries: yes, no, no; then yes for the next attempt
+    tr, model, clf, oracle = machine(tmp_path, level=0.9, answers=[False, True, False, False])
+    assert tr.run_attempt() == "failure"
+    assert oracle.asked == [(1, "attempt", False)] + [(1, "explore", False)] * 3
+    assert clf.calls == [("neg", 1), ("pos", 1), ("neg", 1), ("neg", 1)]
+    assert len(tr.negative_images[1]) == 3 and len(tr.goal_images[1]) == 1
+    assert len(model.fit_sizes) == 1 and clf.fits == 1  # retrained once
+    frames = tr.online_frames()
+    # MPC towards 1 (4 steps), EXPLORE around 1 (3 steps), then the reset with C_0 (4 steps)
+    assert frames.get("stage").tolist() == [1] * 7 + [0] * 4
+    assert tr.counters["attempts"] == 0 and tr.stage == 1  # attempts reset after a query
+    assert tr.counters["pass_clean"] == 0
+    assert tr.run_attempt() == "success" and tr.stage == 2
+    tr.close()
+
+
+def test_retraining_schedule_every_second_trigger(tmp_path) -> None:
+    tr, model, clf, _ = machine(tmp_path, level=0.9, answers=[False] * 8,
+                                retrain={"every": 2, "model_steps": 1, "classifier_steps": 1})
+    tr.run_attempt()
+    assert clf.fits == 0
+    tr.run_attempt()
+    assert clf.fits == 1 and len(model.fit_sizes) == 1
+    tr.close()
+
+
+def test_threshold_miss_resets_and_K_limits(tmp_path) -> None:
+    tr, model, clf, oracle = machine(tmp_path, level=0.5, answers=[], K=3)
+    outcomes = [tr.run_attempt() for _ in range(7)]
+    assert outcomes == ["none"] * 7
+    assert oracle.num_queries == 0
+    stages = tr.online_frames().get("stage").tolist()
+    assert stages == ([1] * 4 + [0] * 4) * 7  # every miss: forward with C_1, reset with C_0
+    assert tr.counters["k_exhausted"] == 2 and clf.fits == 2  # after attempts 3 and 6
+    assert tr.counters["attempts"] == 1 and tr.stage == 1
+    tr.close()
+
+
+def test_reliable_passes_stop_and_summary(tmp_path) -> None:
+    tr, *_ = machine(tmp_path, level=0.9, answers=[], reliable_passes=2)
+    summary = tr.run()
+    assert summary["done_reason"] == "reliable" and summary["passes"] == 2
+    assert summary["queries_success"] == 12 and summary["queries_failure"] == 0
+    assert summary["attempts"] == 12 and summary["online_images"] == 12 * 4 + 1
+    assert (tr.run_dir / "checkpoint.pt").is_file()
+    tr.close()
+
+
+def test_no_reverse_counts_manual_reset(tmp_path) -> None:
+    tr, *_ = machine(tmp_path, level=0.9, answers=[], reverse=False)
+    for _ in range(3):
+        tr.run_attempt()
+    assert tr.counters["pass"] == 1 and tr.counters["manual_interventions"] == 1
+    tr.close()
+
+
+def test_unrecoverable_state_counts_intervention(tmp_path) -> None:
+    world, model, _, _ = make_toy(trap=(0.0, 0.02))
+    cfg = small_cfg(explore_steps=0, explore_queries=0)
+    clf = FixedClassifiers(world.num_stages, 0.5)  # never queries: forward then reset
+
+    class Downhill(LineSearchPlanner):  # always move left, into the trap
+        def plan(self, latent, reward_fn):
+            return torch.tensor([-1.0, 0, 0, 0])
+
+    tr = StageWiseTrainer(world, model, clf, Downhill(model), SimOracle(), cfg, tmp_path / "r")
+    assert tr.run_attempt() == "intervention"
+    assert tr.counters["manual_interventions"] == 1 and tr.stage == 1
+    assert tr.counters["episode"] == 1 and tr.counters["pass_clean"] == 0
+    assert world.x == world.start  # the env was reset
+    tr.close()
+
+
+def test_image_budget_stops(tmp_path) -> None:
+    tr, *_ = machine(tmp_path, level=0.5, answers=[], budget={"images": 20, "passes": None})
+    summary = tr.run()
+    assert summary["done_reason"] == "budget.images" and summary["online_images"] >= 20
+    tr.close()
+
+
+def test_learning_on_toy_world_reaches_reliability(tmp_path) -> None:
+    world, model, clf, planner = make_toy(bias=(0.0, 0.06, 0.0))
+    cfg = AlgorithmConfig(attempt_steps=15, explore_steps=6, explore_queries=3, progress=False,
+                          budget={"passes": 8, "images": 3000})
+    tr = StageWiseTrainer(world, model, clf, planner, SimOracle(), cfg, tmp_path / "run")
+    summary = tr.run()
+    assert summary["done_reason"] == "reliable"
+    assert summary["queries_failure"] > 0  # the biased stage-2 classifier was corrected
+    assert abs(float(model.gain) - world.gain) < 1e-2  # model fitted from online data
+    tr.close()
+
+
+def toy_trainer(run_dir: Path, callback=None) -> StageWiseTrainer:
+    world, model, clf, planner = make_toy(bias=(0.0, 0.06, 0.0), noise=0.01)
+    cfg = AlgorithmConfig(attempt_steps=10, explore_steps=6, explore_queries=3, progress=False,
+                          reliable_passes=3, budget={"passes": 4, "images": 300})
+    return StageWiseTrainer(world, model, clf, planner, NoisyOracle(p=0.15, seed=3), cfg,
+                            run_dir, step_callback=callback)
+
+
+def _strip(records: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "time"} for r in records]
+
+
+def run_outputs(run_dir: Path, tr: StageWiseTrainer) -> dict:
+    summary = {k: v for k, v in tr.summary().items() if k != "wall_time_s"}
+    frames = tr.online_frames()
+    queries = [json.loads(x) for x in (run_dir / "queries.jsonl").read_text().splitlines()]
+    attempts = [json.loads(x) for x in (run_dir / "attempts.jsonl").read_text().splitlines()]
+    return {"summary": summary, "n": frames.shape[0], "pixels": frames.get("pixels").sum().item(),
+            "episode": frames.get("episode").tolist(), "label": frames.get("label").tolist(),
+            "queries": _strip(queries), "attempts": attempts}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> dict:
+    run_dir = tmp_path_factory.mktemp("ref")
+    tr = toy_trainer(run_dir)
+    tr.run()
+    out = run_outputs(run_dir, tr)
+    tr.close()
+    assert out["summary"]["queries"] > 10 and out["summary"]["queries_failure"] > 0
+    return out
+
+
+class Crash(Exception):
+    pass
+
+
+def test_resume_after_crash_mid_stage_matches_uninterrupted(tmp_path, reference) -> None:
+    run_dir = tmp_path / "run"
+    steps = {"n": 0}
+
+    def crash(trainer):
+        steps["n"] += 1
+        if steps["n"] == 97:
+            raise Crash
+
+    tr = toy_trainer(run_dir, crash)
+    with pytest.raises(Crash):
+        tr.run()
+    tr.close()
+    ck = load_checkpoint(run_dir)
+    assert 0 < ck["counters"]["images"] < 97 + 1  # images = steps + the reset frame
+    resumed = toy_trainer(run_dir)  # resume="auto" finds the checkpoint
+    assert resumed.counters["images"] == ck["counters"]["images"]
+    resumed.run()
+    out = run_outputs(run_dir, resumed)
+    resumed.close()
+    assert out == reference
+
+
+KILL_SCRIPT = textwrap.dedent("""
+    import os, signal, sys
+    sys.path.insert(0, {tests!r})
+    import avid_rl
+    from test_stagewise import toy_trainer
+    from pathlib import Path
+    n = [0]
+    def kill(trainer):
+        n[0] += 1
+        if n[0] == {at}:
+            os.kill(os.getpid(), signal.SIGKILL)
+    toy_trainer(Path({run!r}), kill).run()
+""")
+
+
+@pytest.mark.parametrize("at", [40, 111])
+def test_resume_after_sigkill_matches_uninterrupted(tmp_path, reference, at) -> None:
+    run_dir = tmp_path / "run"
+    script = KILL_SCRIPT.format(tests=str(ROOT / "tests"), run=str(run_dir), at=at)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    # lines logged after the checkpoint exist on disk before the resume truncates them
+    ck = load_checkpoint(run_dir)
+    assert ck["counters"]["images"] < at + 1
+    resumed = toy_trainer(run_dir)
+    resumed.run()
+    out = run_outputs(run_dir, resumed)
+    resumed.close()
+    assert out == reference
+
+
+def test_fresh_start_clears_previous_run(tmp_path) -> None:
+    tr, *_ = machine(tmp_path, level=0.9, answers=[])
+    tr.run_attempt()
+    tr.checkpoint()
+    tr.close()
+    again, *_ = machine(tmp_path, level=0.9, answers=[])  # auto: resumes
+    assert again.counters["total_attempts"] == 1 and len(again) == 4
+    again.close()
+    world, model = make_toy()[0], CountingModel()
+    fresh = StageWiseTrainer(world, model, FixedClassifiers(3, 0.9), LineSearchPlanner(model),
+                             AnswerList([]), small_cfg(), tmp_path / "run", resume=False)
+    assert fresh.counters["total_attempts"] == 0 and len(fresh) == 0
+    assert not (tmp_path / "run" / "online_data").exists()
+    fresh.close()
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        StageWiseTrainer(world, model, FixedClassifiers(3, 0.9), LineSearchPlanner(model),
+                         AnswerList([]), small_cfg(), tmp_path / "other", resume=True)
+
+
+def test_algorithm_config_from_yaml_and_validation() -> None:
+    cfg = OmegaConf.merge({"seed": 5}, {"a": OmegaConf.load(ROOT / "conf/algorithm/avid.yaml")})
+    algo = instantiate(cfg.a)
+    assert isinstance(algo, AlgorithmConfig)
+    assert algo.alpha == 0.8 and algo.K == 3 and algo.seed == 5 and algo.eval.trials == 10
+    assert algo.retrain.every == 1 and algo.budget.images == 3000
+    with pytest.raises(ValueError, match="alpha"):
+        AlgorithmConfig(alpha=1.5)
+    with pytest.raises(ValueError, match="K"):
+        AlgorithmConfig(K=0)
+    with pytest.raises(ValueError, match="explore_queries"):
+        AlgorithmConfig(explore_steps=0, explore_queries=2)
+
+
+def test_query_schedule() -> None:
+    assert query_schedule(10, 3) == [3, 7, 10]
+    assert query_schedule(3, 3) == [1, 2, 3]
+    assert query_schedule(5, 0) == []
+    with pytest.raises(ValueError):
+        query_schedule(0, 2)
