@@ -25,10 +25,11 @@ env:
   image_size: 64
   control_timestep: 0.05
   shadows: false
-  # end-effector workspace bounds (metres, world frame)
+  max_speed: 0.6        # end-effector speed (m/s) at |action| = 1
+  # end-effector workspace bounds (metres, world frame; table top at z = 0)
   workspace:
-    low: [-0.30, 0.30, 0.03]
-    high: [0.30, 0.85, 0.45]
+    low: [-0.38, -0.28, 0.025]
+    high: [0.38, 0.32, 0.42]
 
 # Data budgets (episodes of `steps` actions each; an episode holds steps + 1 frames).
 # The preset sets these; the paper's own budgets live in the task config (task.budget).

@@ -60,8 +60,9 @@ class ScriptedPolicy:
     def __init__(self, task: str, embodiment: str, seed: int, noise: float):
         from avid_rl.sim.scripted import ScriptedController
 
-        self.controller = ScriptedController(task, embodiment, np.random.RandomState(seed),
-                                             noise=noise)
+        self.controller = ScriptedController(
+            task, embodiment, np.random.RandomState(seed), noise=noise
+        )
 
     def reset(self, env: AvidEnv) -> None:
         self.controller.reset(env.composer_env)
@@ -84,16 +85,27 @@ def record_episode(
     which ``stage`` first reaches ``i`` is marked ``instruction = i`` (frame 0 is 0), which
     for scripted demos is the paper's user-picked instruction time step.
     """
+    flags = (keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED)
+
+    def observation(td: TensorDict) -> TensorDict:
+        out = td.exclude(*flags)
+        if env.embodiment == "human":  # what the oracle translator needs to re-render it
+            from avid_rl.translation.translators import PAIRED_STATE, paired_state
+
+            paired = {k: torch.from_numpy(v) for k, v in paired_state(env.composer_env).items()}
+            out.set(PAIRED_STATE, TensorDict(paired, []))
+        return out
+
     env.set_seed(seed)
     td = env.reset()
     policy.reset(env)
-    obs, actions = [td.exclude(keys.DONE, keys.TERMINATED, keys.TRUNCATED)], []
+    obs, actions = [observation(td)], []
     for _ in range(num_steps):
         action = torch.from_numpy(policy(env))
         td.set(keys.ACTION, action)
         td = env.step(td).get("next")
         actions.append(action)
-        obs.append(td.exclude(keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED))
+        obs.append(observation(td))
         if stop_on_success and int(td.get(keys.STAGE)) >= env.num_stages:
             break
     frames = torch.stack(obs).to_tensordict()

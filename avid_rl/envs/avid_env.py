@@ -184,5 +184,5 @@ def make_env(
         workspace_high=list(env_cfg.workspace.high),
         max_steps=max_steps,
         seed=seed,
-        task_kwargs=task_kwargs,
+        task_kwargs={"max_speed": float(env_cfg.max_speed), **task_kwargs},
     )

@@ -5,7 +5,7 @@ sim:
   # stage 3: "above_button" (paper: gripper within 5 cm above the button) or "pressed"
   final_stage: above_button
 # most actions a scripted demo may take (demos stop at the last stage)
-demo_steps: 60
+demo_steps: 120
 # The paper's data budgets for this task (Table I; §V-B)
 budget:
   human_demos: 30          # 900 demo images

@@ -3,7 +3,7 @@ num_stages: 5
 # keyword arguments of the composer task (avid_rl.sim.tasks.CupRetrievalTask)
 sim:
   drawer_open_distance: 0.12  # metres the drawer must be open for stage 2
-demo_steps: 80
+demo_steps: 200
 budget:
   human_demos: 20          # 600 demo images
   human_random_images: 300
