@@ -8,7 +8,8 @@
 Steps: (1) warm the shared, cached pipeline phases (``job=collect``, and the translator /
 world-model jobs when the pipeline has them) once per task and seed, one after another,
 so parallel jobs never race to build the same cache entry; (2) run
-``avid-rl -m method=... task=... seed=... preset=... +launcher=<launcher>`` into the sweep
+``launch/job.py -m method=... task=... seed=... preset=... +launcher=<launcher>`` (the
+``avid-rl`` config; ``--entry avid-rl`` uses the main job itself) into the sweep
 folder (one run folder per override combination, ``hydra.job.override_dirname``);
 (3) ``launch/aggregate.py`` on it (Tables I and II as markdown + CSV, a bar plot).
 Jobs get ``++method.raise_errors=false``: a failing method writes a ``failed`` results.json
@@ -43,9 +44,17 @@ def _csv(value: str) -> list[str]:
     return items
 
 
-def avid_rl_command() -> list[str]:
-    """The ``avid-rl`` entry point (the console script, or ``python -m avid_rl.cli``)."""
-    return [sys.executable, "-m", "avid_rl.cli"]
+ENTRIES = ("job", "avid-rl")
+
+
+def avid_rl_command(entry: str = "job") -> list[str]:
+    """The job entry point: ``launch/job.py`` (dispatches on ``method.name``), or the
+    main job ``avid-rl`` itself (``python -m avid_rl.cli``)."""
+    if entry == "job":
+        return [sys.executable, str(HERE / "job.py")]
+    if entry == "avid-rl":
+        return [sys.executable, "-m", "avid_rl.cli"]
+    raise ValueError(f"unknown entry {entry!r}; choose one of {ENTRIES}")
 
 
 def warm_jobs() -> list[str]:
@@ -57,14 +66,14 @@ def warm_jobs() -> list[str]:
 
 def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence[str],
                    preset: str, launcher: str, sweep_dir: Path, overrides: Sequence[str],
-                   warm: bool = True) -> tuple[list[list[str]], list[str]]:
+                   warm: bool = True, entry: str = "job") -> tuple[list[list[str]], list[str]]:
     """(warm-up commands, the multirun command) for the sweep."""
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"unknown methods {unknown}; choose from {METHODS}")
     if launcher not in LAUNCHERS:
         raise ValueError(f"unknown launcher {launcher!r}; choose one of {LAUNCHERS}")
-    base = avid_rl_command()
+    base = avid_rl_command(entry)
     pre = []
     if warm:
         for job in warm_jobs():
@@ -76,7 +85,7 @@ def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence
     multirun = [*base, "-m", f"method={','.join(methods)}", f"task={','.join(tasks)}",
                 f"seed={','.join(seeds)}", f"preset={preset}", f"+launcher={launcher}",
                 f"hydra.sweep.dir={sweep_dir}",
-                "hydra.job.config.override_dirname.exclude_keys=[launcher]",
+                "hydra.job.config.override_dirname.exclude_keys=[launcher,method.raise_errors]",
                 "++method.raise_errors=false", *overrides]
     return pre, multirun
 
@@ -92,14 +101,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--launcher", default="submitit_local", choices=LAUNCHERS)
     ap.add_argument("--sweep-dir", type=Path, default=None,
                     help="default: outputs/sweeps/<preset>-<timestamp>")
+    ap.add_argument("--entry", default="job", choices=ENTRIES,
+                    help="job: launch/job.py (default); avid-rl: the main job's own dispatch")
     ap.add_argument("--no-warm", action="store_true", help="skip warming the shared phases")
+    ap.add_argument("--allow-failures", action="store_true",
+                    help="exit 0 even if some runs failed (they are in the tables either way)")
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job")
     args = ap.parse_args(argv)
     sweep_dir = (args.sweep_dir or Path("outputs/sweeps") /
                  f"{args.preset}-{time.strftime('%Y-%m-%d_%H-%M-%S')}").resolve()
     pre, multirun = build_commands(args.methods, args.tasks, args.seeds, args.preset,
-                                   args.launcher, sweep_dir, args.overrides, not args.no_warm)
+                                   args.launcher, sweep_dir, args.overrides, not args.no_warm,
+                                   args.entry)
     if args.dry_run:
         for cmd in [*pre, multirun]:
             print(" ".join(cmd))
@@ -127,6 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(summary["table2"])
     print(summary["table1"])
     print(f"{summary['runs']} runs, {summary['failed']} failed -> {summary['out_dir']}")
+    if summary["failed"] and not args.allow_failures:
+        return rc or 1
     return rc
 
 

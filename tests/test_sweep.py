@@ -1,0 +1,65 @@
+"""The comparison sweep end to end: launch/sweep.py under submitit's local executor.
+
+Real collection (smoke preset, coffee task) through the pipeline's cached collect phase,
+every method as a separate submitit job, then Tables I and II from the run folders.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("sweep", ROOT / "launch" / "sweep.py")
+sweep = importlib.util.module_from_spec(_spec)
+sys.modules["sweep"] = sweep
+_spec.loader.exec_module(sweep)
+
+# The methods the smoke sweep covers (see the note in docs/sweeps.md).
+SWEEP_METHODS = ["bc", "bco", "full_video", "pixel_space", "tcn"]
+
+
+def test_commands_cover_the_grid(tmp_path: Path) -> None:
+    pre, multi = sweep.build_commands(["bc", "tcn"], ["coffee", "cup_retrieval"], ["0", "1"],
+                                      "smoke", "submitit_local", tmp_path, ["device=cpu"])
+    assert "method=bc,tcn" in multi and "task=coffee,cup_retrieval" in multi
+    assert "seed=0,1" in multi and "+launcher=submitit_local" in multi
+    assert f"hydra.sweep.dir={tmp_path}" in multi and multi[-1] == "device=cpu"
+    assert "++method.raise_errors=false" in multi
+    collect = [c for c in pre if "job=collect" in c]
+    assert len(collect) == 4  # once per task and seed, before the parallel jobs
+    try:
+        sweep.build_commands(["bogus"], ["coffee"], ["0"], "smoke", "basic", tmp_path, [])
+    except ValueError as err:
+        assert "bogus" in str(err)
+    else:
+        raise AssertionError("unknown method accepted")
+
+
+def test_smoke_sweep_submitit_local(tmp_path: Path) -> None:
+    env = dict(os.environ, AVID_RL_CACHE=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
+    out = tmp_path / "sweep"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods",
+         ",".join(SWEEP_METHODS), "--tasks", "coffee", "--seeds", "0", "--preset", "smoke",
+         "--launcher", "submitit_local", "--sweep-dir", str(out)],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=540)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    agg = out / "aggregate"
+    for name in ("table1.md", "table2.md", "table1.csv", "table2.csv", "runs.csv",
+                 "success.png"):
+        assert (agg / name).is_file(), name
+    runs = list(csv.DictReader((agg / "runs.csv").open()))
+    assert sorted(r["method"] for r in runs) == sorted(SWEEP_METHODS)
+    assert {r["status"] for r in runs} == {"ok"}, runs
+    rows = list(csv.DictReader((agg / "table2.csv").open()))
+    assert len(rows) == 3 * len(SWEEP_METHODS)  # coffee: 3 stages per method
+    assert {int(r["trials"]) for r in rows} == {2}
+    t1 = {r["method"]: r for r in csv.DictReader((agg / "table1.csv").open())}
+    assert t1["bc"]["robot_actions"] == "True" and float(t1["bc"]["pretraining"]) == 0
+    assert float(t1["pixel_space"]["online"]) == 0 and t1["pixel_space"]["stage_aware"] == "True"
+    assert "Behavioral Cloning" in (agg / "table2.md").read_text()
