@@ -152,3 +152,20 @@ def test_settings_for_and_bad_task():
         make_composer_env("cup_retrieval", drawer_open_distance=0.5)
     with pytest.raises(ValueError, match="embodiment"):
         ScriptedController("coffee", "robot").reset(env_for("coffee", "human"))
+
+
+def test_pixels_rendered_once_per_control_step():
+    env = make_composer_env("coffee", "robot", random_state=0)
+    calls = []
+    render = env.task.camera.render
+
+    def counting(physics):
+        calls.append(1)
+        return render(physics)
+
+    env.task.camera.render = counting
+    env.reset()
+    after_reset = len(calls)
+    for _ in range(3):
+        env.step(np.zeros(4, np.float32))
+    assert len(calls) - after_reset == 3, f"{len(calls) - after_reset} renders for 3 steps"

@@ -126,7 +126,7 @@ class AvidTask(composer.Task):
         self.embodiment.set_props(self.cup, self.cabinet, self.machine)
         self._arena.mjcf_model.visual.quality.offsamples = 0  # MSAA doubles CPU frame time
         self.camera = CameraRenderer(self._arena.camera, self.image_size)
-        pixels = observable.Generic(self.camera.render)
+        pixels = observable.Generic(lambda physics: self.camera.render(physics))
         pixels.enabled = True
         self._task_observables = {"pixels": pixels}
         self.set_timesteps(control_timestep=control_timestep,

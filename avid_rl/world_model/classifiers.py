@@ -36,6 +36,10 @@ class StageClassifiers(nn.Module):
         self.other_positives_as_negatives = other_positives_as_negatives
         self.generator = torch.Generator().manual_seed(seed)
         self.heads = nn.ModuleList(self._head(list(hidden)) for _ in range(num_stages + 1))
+        # per-head input standardisation, set by fit() from that head's training set: the
+        # latent scale is arbitrary (early in training the KL keeps it tiny)
+        self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
+        self.register_buffer("input_scale", torch.ones(num_stages + 1, latent_dim))
         empty = torch.zeros(0, latent_dim)
         self.positives: list[torch.Tensor] = [empty.clone() for _ in range(num_stages + 1)]
         self.negatives: list[torch.Tensor] = [empty.clone() for _ in range(num_stages + 1)]
@@ -85,7 +89,8 @@ class StageClassifiers(nn.Module):
     def logits(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
         """Logit of C_stage for latents ``[..., D]`` -> ``[...]``."""
         self._check(stage)
-        return self.heads[stage](latent).squeeze(-1)
+        x = (latent - self.input_loc[stage]) / self.input_scale[stage]
+        return self.heads[stage](x).squeeze(-1)
 
     def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
         """C_stage(latent) in (0, 1), shape ``[...]``."""
@@ -113,6 +118,9 @@ class StageClassifiers(nn.Module):
                 losses[int(stage)] = float("nan")
                 continue
             pos, neg = pos.to(device), neg.to(device)
+            both = torch.cat([pos, neg])
+            self.input_loc[stage] = both.mean(0)
+            self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
             head = self.heads[stage]
             opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
             half = max(1, self.batch_size // 2)
@@ -124,7 +132,7 @@ class StageClassifiers(nn.Module):
                 if self.noise_std > 0:
                     x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
                 y = torch.cat([torch.ones(half), torch.zeros(half)]).to(x)
-                loss = F.binary_cross_entropy_with_logits(head(x).squeeze(-1), y)
+                loss = F.binary_cross_entropy_with_logits(self.logits(x, stage), y)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
