@@ -173,7 +173,7 @@ def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
     centre[0] = 2.0
     pos = centre + 0.5 * torch.randn(40, D, generator=g)
     neg = -centre + 0.5 * torch.randn(400, D, generator=g)
-    c = StageClassifiers(num_stages=2, latent_dim=D, hidden=[16], steps=150, seed=0)
+    c = StageClassifiers(num_stages=2, latent_dim=D, hidden=[16], steps=300, seed=0)
     c.add_positives(1, pos[:10])  # few positives, many negatives: the loss is balanced
     c.set_background(neg[:300])
     c.add_positives(2, neg[:5] * 0 + 5.0)  # stage 2 elsewhere (a negative for stage 1)
