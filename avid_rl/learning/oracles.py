@@ -332,7 +332,7 @@ class KeyboardOracle(FeedbackOracle):
         fd = fin.fileno()
         old = termios.tcgetattr(fd)
         try:
-            tty.setcbreak(fd)
+            tty.setcbreak(fd, termios.TCSANOW)  # TCSAFLUSH would drop a key typed early
             return os.read(fd, 1).decode(errors="replace")
         finally:
             termios.tcsetattr(fd, termios.TCSADRAIN, old)
