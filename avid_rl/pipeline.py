@@ -17,7 +17,22 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+
+from avid_rl import keys
+from avid_rl.agent import (
+    LatentModel,
+    SimRobot,
+    algorithm_cfg,
+    build_classifiers,
+    build_planner,
+    build_world_model,
+    plain,
+)
+from avid_rl.data.storage import FrameDataset
+from avid_rl.envs.avid_env import make_env
 
 log = logging.getLogger("avid_rl")
 
@@ -46,6 +61,7 @@ PHASE_INPUTS: dict[str, tuple[str, ...]] = {
 }
 PHASE_INPUTS["translator"] = (*PHASE_INPUTS["collect"], "translator")
 PHASE_INPUTS["world_model"] = (*PHASE_INPUTS["collect"], "world_model")
+PHASE_INPUTS["classifiers"] = (*PHASE_INPUTS["translator"], "world_model", "classifier")
 
 
 class Phase:
@@ -99,19 +115,211 @@ def collect_phase(cfg: DictConfig) -> tuple[Phase, dict[str, Any]]:
     return phase, phase.ensure(run)
 
 
-def run_main(cfg: DictConfig) -> dict[str, Any]:
-    """The whole pipeline on ``cfg``; returns a summary of what each phase produced."""
+def load_dataset(data: dict[str, Any], name: str) -> FrameDataset:
+    return FrameDataset.load(data[name]["path"])
+
+
+def translator_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
+    """Train the CycleGAN on human (demos + random) vs random robot images (cached)."""
+    phase = Phase(cfg, "translator")
+    name = cfg.translator.name
+
+    def run(out: Path) -> dict[str, Any]:
+        if name != "cyclegan" or cfg.translator.get("checkpoint"):
+            return {"name": name, "checkpoint": cfg.translator.get("checkpoint")}
+        from avid_rl.translation import train_cyclegan
+
+        human = torch.cat([load_dataset(data, "human_demos").frames.get(keys.PIXELS),
+                           load_dataset(data, "human_random").frames.get(keys.PIXELS)])
+        robot = load_dataset(data, "robot_random").frames.get(keys.PIXELS)
+        train_cyclegan(human, robot, plain(cfg.translator), out, device=cfg.device)
+        return {"name": name, "checkpoint": str(out), "human_images": human.shape[0],
+                "robot_images": robot.shape[0]}
+
+    return phase.ensure(run)
+
+
+def build_translator_from(cfg: DictConfig, summary: dict[str, Any]) -> Any:
+    from avid_rl.translation import build_translator
+
+    tcfg = plain(cfg.translator)
+    if summary.get("checkpoint"):
+        tcfg["checkpoint"] = summary["checkpoint"]
+    return build_translator(tcfg)
+
+
+def instructions_phase(cfg: DictConfig, data: dict[str, Any], translator: Any) -> dict[str, Any]:
+    """Translate the human demos and keep their stage frames (the instruction images)."""
+    from avid_rl.translation import instruction_images, save_instruction_figure
+
+    phase = Phase(cfg, "instructions", PHASE_INPUTS["translator"])
+
+    def run(out: Path) -> dict[str, Any]:
+        demos = load_dataset(data, "human_demos").frames.to_tensordict()
+        images = instruction_images(demos, translator)
+        torch.save({str(k): v for k, v in images.items()}, out / "instructions.pt")
+        episodes = sorted(set(demos.get(keys.EPISODE).tolist()))[:3]
+        fig = save_instruction_figure(demos, translator, out / "instructions.png",
+                                      episodes=episodes)
+        return {"path": str(out / "instructions.pt"), "figure": str(fig),
+                "per_stage": {str(k): int(v.shape[0]) for k, v in images.items()}}
+
+    return phase.ensure(run)
+
+
+def load_instructions(summary: dict[str, Any]) -> dict[int, torch.Tensor]:
+    images = torch.load(summary["path"], weights_only=True)
+    return {int(k): v for k, v in images.items()}
+
+
+def _split_episodes(ds: FrameDataset, every: int = 10) -> tuple[FrameDataset, FrameDataset]:
+    """Hold out every ``every``-th episode (for evaluation only)."""
+    episode = ds.frames.get(keys.EPISODE)
+    held = (episode % every) == every - 1
+    if not held.any() or held.all():
+        return ds, ds
+    frames = ds.frames.to_tensordict()
+    return FrameDataset(frames[~held], ds.meta), FrameDataset(frames[held], ds.meta)
+
+
+def world_model_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
+    """Train the latent variable model on random robot data and score it held out."""
+    from avid_rl.world_model.evaluate import evaluate_world_model, write_evaluation
+    from avid_rl.world_model.train import save_world_model, train_world_model
+
+    phase = Phase(cfg, "world_model")
+
+    def run(out: Path) -> dict[str, Any]:
+        train, held = _split_episodes(load_dataset(data, "robot_random"))
+        model = build_world_model(cfg)
+        metrics = train_world_model(model, train, plain(cfg.world_model.train), out)
+        save_world_model(model, out / "model.pt")
+        k = min(int(cfg.world_model.train.prediction_k), int(held.frames.get(keys.STEP).max()))
+        evaluation = evaluate_world_model(model, held, k=k)
+        write_evaluation(evaluation, out / "evaluation")
+        scalars = {name: v for name, v in evaluation.items() if not isinstance(v, list)}
+        return {"model": str(out / "model.pt"), "train": metrics, "held_out": scalars}
+
+    return phase.ensure(run)
+
+
+@torch.no_grad()
+def encode(world_model: torch.nn.Module, pixels: torch.Tensor, batch: int = 256) -> torch.Tensor:
+    """Encoder means of uint8 pixels ``[N, H, W, 3]``, in batches."""
+    world_model.eval()
+    return torch.cat([world_model.encode(p)[0] for p in pixels.split(batch)])
+
+
+def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[int, torch.Tensor],
+                      world_model: torch.nn.Module) -> dict[str, Any]:
+    """Fit C_0..C_S: instruction images positive, all other robot images negative.
+
+    Also scores each classifier against the simulator's own labels on the random robot
+    frames: the false-positive problem of §IV-A, measured.
+    """
+    from avid_rl.world_model.classifiers import precision_recall
+
+    phase = Phase(cfg, "classifiers")
+
+    def run(out: Path) -> dict[str, Any]:
+        classifiers = build_classifiers(cfg)
+        for stage, images in instructions.items():
+            classifiers.add_positives(stage, encode(world_model, images))
+        robot = load_dataset(data, "robot_random").frames
+        latents = encode(world_model, robot.get(keys.PIXELS))
+        classifiers.fit(steps=int(cfg.classifier.train.steps), negatives_pool=latents)
+        torch.save(classifiers.state_dict(), out / "classifiers.pt")
+        predicates = robot.get(keys.STATE).get("predicates").bool()
+        labels = torch.cat([~predicates.any(-1, keepdim=True), predicates], -1)
+        threshold = float(cfg.classifier.train.threshold)
+        sim_labels = {str(s): precision_recall(classifiers, latents, labels[:, s], s, threshold)
+                      for s in range(labels.shape[1])}
+        return {"path": str(out / "classifiers.pt"), "vs_simulator_labels": sim_labels}
+
+    return phase.ensure(run)
+
+
+def run_dir_of(cfg: DictConfig) -> Path:
+    """This run's folder: ``cfg.run_dir`` if set, else Hydra's output folder."""
+    if cfg.get("run_dir"):
+        return Path(cfg.run_dir)
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def run_avid(cfg: DictConfig) -> dict[str, Any]:
+    """Collect → translate → instructions → model → classifiers → Algorithm 1 → eval → report."""
+    from avid_rl.learning.evaluate import evaluate
+    from avid_rl.learning.report import write_report
+    from avid_rl.learning.stagewise import StageWiseTrainer
+    from avid_rl.world_model.train import load_world_model
+
+    run_dir = run_dir_of(cfg)
     _, data = collect_phase(cfg)
-    summary = {"collect": data}
-    for name, info in data.items():
-        log.info(
-            "  %-12s %5d frames, %3d episodes  (%s)",
-            name,
-            info["frames"],
-            info["episodes"],
-            info["path"],
-        )
-    return summary
+    translator = build_translator_from(cfg, translator_phase(cfg, data))
+    instr = instructions_phase(cfg, data, translator)
+    wm = world_model_phase(cfg, data)
+    world_model = load_world_model(wm["model"])
+    cl = classifiers_phase(cfg, data, load_instructions(instr), world_model)
+    classifiers = build_classifiers(cfg)
+    classifiers.load_state_dict(torch.load(cl["path"], weights_only=True))
+
+    algo = algorithm_cfg(cfg)
+    env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed)))
+    model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "train")
+    planner = build_planner(cfg, world_model)
+    oracle = instantiate(cfg.oracle)
+    initial = load_dataset(data, "robot_random").frames.to_tensordict()
+    with StageWiseTrainer(env, model, classifiers, planner, oracle, algo, run_dir / "train",
+                          initial_data=initial) as trainer:
+        training = trainer.run()
+    eval_env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+    result = evaluate(eval_env, model, classifiers, planner, algo, run_dir / "eval",
+                      training=training, run_dir=run_dir / "train")
+    extra = {"instruction images": instr["figure"], "translator": cfg.translator.name,
+             "world model (held out)": wm["held_out"]}
+    report = write_report(run_dir, result, task=cfg.task.name, extra=extra, config=plain(cfg))
+    write_results(cfg, run_dir, result, data, training)
+    log.info("AVID on %s: per-stage success %s", cfg.task.name,
+             [f"{r:.0%}" for r in result.rates])
+    log.info("report: %s", report)
+    return {"report": str(report), "success_rate": result.rates, "training": training}
+
+
+def write_results(cfg: DictConfig, run_dir: Path, result: Any, data: dict[str, Any],
+                  training: dict[str, Any]) -> Path:
+    """``results.json`` in the run-results contract (docs/architecture.md)."""
+    pretraining = data["human_random"]["frames"] + data["robot_random"]["frames"]
+    queries_ok = int(training.get("queries_success", 0))
+    queries_no = int(training.get("queries_failure", 0))
+    results = {
+        "method": cfg.method.name, "task": cfg.task.name, "preset": cfg.preset.name,
+        "seed": int(cfg.seed), "status": "ok", "error": None,
+        "num_stages": int(result.num_stages), "trials": len(result.trials),
+        "successes": [int(k) for k in result.successes],
+        "success_rate": [float(r) for r in result.rates],
+        "wilson_95": [[float(lo), float(hi)] for lo, hi in result.intervals],
+        "images": {"demo": data["human_demos"]["frames"], "pretraining": pretraining,
+                   "online": int(training.get("online_images", 0))},
+        "key_presses": {"success": queries_ok, "failure": queries_no,
+                        "total": queries_ok + queries_no},
+        "manual_interventions": int(training.get("manual_interventions", 0)),
+        "wall_time_s": float(training.get("wall_time_s", 0.0)) + float(result.wall_s),
+        "assumptions": plain(cfg.method.get("assumptions", {})),
+    }
+    path = run_dir / "results.json"
+    path.write_text(json.dumps(results, indent=2))
+    return path
+
+
+def run_main(cfg: DictConfig) -> dict[str, Any]:
+    """The main job for ``cfg.method``: AVID's pipeline or one of the comparisons."""
+    if cfg.method.name == "avid":
+        return run_avid(cfg)
+    from avid_rl.methods import run_method
+
+    return run_method(cfg, run_dir_of(cfg))
 
 
 JOBS: dict[str, Callable[[DictConfig], Any]] = {

@@ -1,9 +1,32 @@
 # @package _global_
-# Every phase with tiny data and networks: for the tests (minutes on 2 CPU cores).
+# Every phase with tiny data and networks: for the tests (a few minutes on 2 CPU cores).
 preset:
   name: smoke
 data:
   human_demos: {episodes: 2}
   human_random: {episodes: 1, steps: 10}
-  robot_random: {episodes: 4, steps: 10, setting_changes: 1}
+  robot_random: {episodes: 6, steps: 10, setting_changes: 1}
   robot_demos: {episodes: 2}
+translator:
+  train: {epochs: 1, decay_start: 1, steps_per_epoch: 4, batch_size: 4, sample_count: 2}
+world_model:
+  build: {latent_dim: 8, channels: 8, dynamics_hidden: [32, 32]}
+  train: {steps: 20, batch_size: 4, seq_len: 4, prediction_k: 3, image_every: 1000,
+          checkpoint_every: 1000, num_pictures: 2}
+classifier:
+  build: {hidden: [16], steps: 30}
+  train: {steps: 30}
+planner:
+  num_candidates: 32
+  num_elites: 4
+  iterations: 2
+  horizon: 3
+algorithm:
+  attempt_steps: 4
+  explore_steps: 2
+  explore_queries: 1
+  reliable_passes: 1
+  progress: false
+  retrain: {model_steps: 3, classifier_steps: 10, pool_size: 64}
+  budget: {images: 40, passes: 1}
+  eval: {trials: 2, videos: 1, max_tries: 1}

@@ -1,0 +1,167 @@
+"""AVID assembled from config: the real components behind the stage machine's protocols.
+
+:class:`avid_rl.learning.stagewise.StageWiseTrainer` talks to four small protocols
+(``Env``, ``Model``, ``Classifiers``, ``Planner``). This module adapts the simulator's
+:class:`~avid_rl.envs.AvidEnv`, the :class:`~avid_rl.world_model.WorldModel`, the
+:class:`~avid_rl.world_model.StageClassifiers` and any ``planner=`` choice to them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+
+from avid_rl import keys
+from avid_rl.data.storage import FrameDataset
+from avid_rl.envs.avid_env import AvidEnv
+
+RewardFn = Callable[[torch.Tensor], torch.Tensor]
+# Everything MuJoCo integrates, including mocap targets and equality switches.
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class SimRobot:
+    """The stage machine's ``Env`` over an :class:`AvidEnv` (robot embodiment).
+
+    Observations are ``(pixels, privileged state)``; the state carries ``predicates`` and
+    ``unrecoverable`` for the oracle and the manual-intervention count. Snapshots hold the
+    full MuJoCo integration state, so a resumed run continues from the very same scene.
+    """
+
+    def __init__(self, env: AvidEnv) -> None:
+        self.env = env
+        self.num_stages = env.num_stages
+        self.action_dim = int(env.action_spec.shape[-1])
+        self._td: TensorDict | None = None
+
+    def _observation(self, td: TensorDict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        self._td = td
+        state = {k: v for k, v in td.get(keys.STATE).items()}
+        state["unrecoverable"] = torch.tensor(self.env.unrecoverable())
+        return td.get(keys.PIXELS), state
+
+    def reset(self, seed: int | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        if seed is not None:
+            self.env.set_seed(int(seed))
+        return self._observation(self.env.reset())
+
+    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        if self._td is None:
+            raise RuntimeError("reset() the env before step()")
+        td = self._td.exclude(keys.STATE).clone()
+        td.set(keys.ACTION, torch.as_tensor(action, dtype=torch.float32).reshape(-1))
+        return self._observation(self.env.step(td).get("next"))
+
+    def snapshot(self) -> dict[str, Any]:
+        physics = self.env.physics
+        model, data = physics.model.ptr, physics.data.ptr
+        state = np.empty(mujoco.mj_stateSize(model, _STATE_SPEC))
+        mujoco.mj_getState(model, data, state, _STATE_SPEC)
+        return {
+            "mj_state": torch.from_numpy(state),
+            "stage": int(self.env._stage),
+            "steps": int(self.env._steps),
+            "pixels": None if self._td is None else self._td.get(keys.PIXELS).clone(),
+        }
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        physics = self.env.physics
+        state = np.asarray(torch.as_tensor(snapshot["mj_state"]).numpy(), dtype=np.float64)
+        mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state, _STATE_SPEC)
+        mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
+        self.env._stage, self.env._steps = int(snapshot["stage"]), int(snapshot["steps"])
+        if self._td is None:
+            self._td = self.env.reset()
+            mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state, _STATE_SPEC)
+            mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
+            self.env._stage, self.env._steps = int(snapshot["stage"]), int(snapshot["steps"])
+        if snapshot.get("pixels") is not None:
+            self._td.set(keys.PIXELS, torch.as_tensor(snapshot["pixels"]))
+
+
+class LatentModel(torch.nn.Module):
+    """The stage machine's ``Model``: the world model's encoder mean, retrained online."""
+
+    def __init__(
+        self, world_model: torch.nn.Module, train_cfg: dict[str, Any], out_dir: str | Path
+    ) -> None:
+        super().__init__()
+        self.world_model = world_model
+        self.train_cfg = dict(train_cfg)
+        self.out_dir = Path(out_dir)
+        self.fits = 0
+
+    @torch.no_grad()
+    def encode(self, pixels: torch.Tensor) -> torch.Tensor:
+        self.world_model.eval()
+        return self.world_model.encode(pixels)[0]
+
+    def fit(self, frames: TensorDict, steps: int) -> None:
+        """Fine-tune for ``steps`` gradient steps on the pre-training + online frames."""
+        from avid_rl.world_model.train import train_world_model
+
+        if steps <= 0:
+            return
+        self.fits += 1
+        cfg = {
+            **self.train_cfg,
+            "steps": int(steps),
+            "resume": False,
+            "pictures": False,
+            "checkpoint_every": int(steps),
+            "seed": int(self.train_cfg.get("seed", 0)) + self.fits,
+        }
+        data = frames.select(keys.PIXELS, keys.ACTION, keys.EPISODE, keys.STEP)
+        self.world_model.train()
+        train_world_model(
+            self.world_model, FrameDataset(data.to_tensordict()), cfg, self.out_dir / "retrain"
+        )
+        self.world_model.eval()
+
+
+class LatentPlanner:
+    """The stage machine's ``Planner`` over any ``planner=`` module (cem, torchrl_cem, random)."""
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    @torch.no_grad()
+    def plan(self, latent: torch.Tensor, reward_fn: RewardFn) -> torch.Tensor:
+        self.planner.reward_fn = reward_fn
+        return self.planner.act(latent.reshape(1, -1)).reshape(-1)
+
+
+def build_world_model(cfg: DictConfig) -> torch.nn.Module:
+    return instantiate(cfg.world_model.build)
+
+
+def build_classifiers(cfg: DictConfig) -> torch.nn.Module:
+    return instantiate(cfg.classifier.build)
+
+
+def build_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentPlanner:
+    """``cfg.planner`` is partial: the model comes now, the reward at every call."""
+
+    def no_reward(latent: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(latent.shape[:-1])
+
+    return LatentPlanner(instantiate(cfg.planner)(model=world_model, reward_fn=no_reward))
+
+
+def algorithm_cfg(cfg: DictConfig) -> Any:
+    return instantiate(cfg.algorithm, _convert_="all")
+
+
+def plain(cfg: DictConfig | Any) -> Any:
+    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
