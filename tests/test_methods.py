@@ -304,6 +304,49 @@ def test_run_method_loads_collected_datasets(datasets, tmp_path: Path, monkeypat
     assert res["status"] == "ok" and (tmp_path / "run" / "trials.csv").is_file()
 
 
+def test_resolve_translator_identity_and_trained_cyclegan(datasets, tmp_path: Path) -> None:
+    from avid_rl.methods import resolve_translator
+
+    assert resolve_translator(smoke_cfg("full_video", "translator=identity")) == (None,
+                                                                                  "identity")
+    cfg = smoke_cfg("full_video", "translator=cyclegan", f"translator.build.image_size={SIZE}",
+                    "translator.build.ngf=4", "translator.build.ndf=4",
+                    "translator.build.n_blocks=1", "translator.build.n_layers_d=1",
+                    "translator.train.epochs=1",
+                    "translator.train.decay_start=0", "translator.train.steps_per_epoch=1",
+                    "translator.train.batch_size=2")
+    translate, label = resolve_translator(cfg, datasets, tmp_path)
+    assert "trained" in label and (tmp_path / "cyclegan").is_dir()
+    px = datasets["human_demos"].frames.get(keys.PIXELS)[:3]
+    out = translate(px)
+    assert out.dtype == torch.uint8 and out.shape == px.shape
+
+
+def test_tcn_shares_avids_world_model_and_planner(datasets, tmp_path: Path, monkeypatch) -> None:
+    """Through run_method, TCN plans with the pipeline's world model and cfg.planner."""
+    from avid_rl.world_model.model import WorldModel
+    from avid_rl.world_model.train import save_world_model
+
+    summary = {n: {"path": str(save_frames(tmp_path / "data" / n, ds.frames, {}))}
+               for n, ds in datasets.items()}
+    wm_path = save_world_model(WorldModel(latent_dim=4, image_size=SIZE, channels=4,
+                                          dynamics_hidden=[8]), tmp_path / "wm.pt")
+    import avid_rl.pipeline as pipeline
+    from avid_rl.methods import common
+
+    calls = []
+    monkeypatch.setattr(pipeline, "collect_phase", lambda cfg: (None, summary))
+    monkeypatch.setattr(pipeline, "world_model_phase",
+                        lambda cfg, data: calls.append(data) or {"model": str(wm_path)},
+                        raising=False)
+    monkeypatch.setattr(common, "default_env_factory", lambda cfg: factory)
+    res = run_method(smoke_cfg("tcn"), tmp_path / "run")
+    assert res["status"] == "ok", res.get("error")
+    assert calls == [summary]
+    assert res["extra"]["world_model"] == {"source": "pipeline world_model phase"}
+    assert not (tmp_path / "run" / "world_model").exists()  # nothing trained here
+
+
 # ------------------------------------------------------------------------------ pieces
 class _FakeClassifiers:
     def __init__(self, probs):  # probs[stage] -> successive values returned

@@ -82,37 +82,93 @@ def build_runner(method_cfg: Any) -> MethodRunner:
     return runner
 
 
-def resolve_translator(cfg: DictConfig) -> tuple[Translator | None, str]:
-    """The human->robot translator for the run, and a label saying which one it is.
+def resolve_translator(cfg: DictConfig, datasets: dict[str, Any] | None = None,
+                       out_dir: str | os.PathLike | None = None,
+                       data_summary: dict[str, Any] | None = None
+                       ) -> tuple[Translator | None, str]:
+    """The run's human->robot translator, and a label saying where it came from.
 
-    ``translator=identity`` (or no translator section) gives ``None`` (frames used as they
-    are). Otherwise the pipeline's cached translator phase, when it provides one
-    (``avid_rl.pipeline.load_translator(cfg)``), trains or loads it.
+    ``translator=identity`` (or none) gives ``None``: human frames are used as they are.
+    Otherwise, in order: the pipeline's cached translator phase (given the collect phase's
+    ``data_summary``: ``avid_rl.pipeline.translator_phase(cfg, data)`` and
+    ``build_translator_from``, the very CycleGAN AVID's run uses); a configured
+    ``translator.checkpoint`` or a translator that needs no training (``oracle``), via
+    ``avid_rl.translation.build_translator``; else a CycleGAN trained here on the run's
+    random human + human demo frames vs random robot frames (``translator.train``), under
+    ``out_dir/cyclegan``.
     """
+    from avid_rl.translation import build_translator, train_cyclegan
+
+    node = OmegaConf.select(cfg, "translator", default=None)
     name = OmegaConf.select(cfg, "translator.name", default=None)
-    if name in (None, "identity"):
+    if node is None or name in (None, "identity"):
         return None, "identity"
     from avid_rl import pipeline
 
-    loader = getattr(pipeline, "load_translator", None)
-    if loader is None:
-        raise RuntimeError(
-            f"translator {name!r} requested but avid_rl.pipeline has no load_translator(cfg); "
-            "run with translator=identity")
-    return loader(cfg), str(name)
+    phase_fn = getattr(pipeline, "translator_phase", None)
+    build_from = getattr(pipeline, "build_translator_from", None)
+    if phase_fn is not None and build_from is not None and data_summary is not None:
+        summary = phase_fn(cfg, data_summary)
+        return build_from(cfg, summary).eval(), f"{name} (pipeline cache)"
+    if name != "cyclegan" or OmegaConf.select(cfg, "translator.checkpoint", default=None):
+        return build_translator(node).eval(), str(name)
+    if not datasets or "robot_random" not in datasets:
+        raise ValueError("training a CycleGAN needs the robot_random dataset")
+    import torch
+
+    human = [datasets[k].frames.get("pixels") for k in ("human_random", "human_demos")
+             if k in datasets]
+    if not human:
+        raise ValueError("training a CycleGAN needs human_random or human_demos frames")
+    out = Path(out_dir or ".") / "cyclegan"
+    model = train_cyclegan(torch.cat([torch.as_tensor(h) for h in human]),
+                           torch.as_tensor(datasets["robot_random"].frames.get("pixels")),
+                           OmegaConf.to_container(node, resolve=True), out, device="cpu")
+    return model.eval(), f"{name} (trained in {out})"
 
 
-def load_datasets(cfg: DictConfig, names: tuple[str, ...] | None = None) -> dict[str, Any]:
-    """The collected datasets (through the pipeline's cached collect phase)."""
+def load_datasets(cfg: DictConfig, names: tuple[str, ...] | None = None
+                  ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The collected datasets (through the pipeline's cached collect phase) and its summary."""
     from avid_rl.data.storage import FrameDataset
     from avid_rl.pipeline import collect_phase
 
     _, summary = collect_phase(cfg)
-    names = names or tuple(summary)
+    names = names or tuple(k for k in summary if isinstance(summary[k], dict)
+                           and "path" in summary[k])
     missing = [n for n in names if n not in summary]
     if missing:
         raise KeyError(f"collect phase produced {sorted(summary)}, not {missing}")
-    return {n: FrameDataset.load(summary[n]["path"]) for n in names}
+    return {n: FrameDataset.load(summary[n]["path"]) for n in names}, summary
+
+
+def attach_shared_rl(runner: MethodRunner, cfg: DictConfig, data_summary: dict[str, Any]
+                     ) -> None:
+    """Give a runner with ``world_model_provider``/``planner_factory`` (TCN) AVID's own RL
+    subroutine: the pipeline's cached world model and ``cfg.planner`` (latent CEM)."""
+    from avid_rl import pipeline
+
+    phase_fn = getattr(pipeline, "world_model_phase", None)
+    if phase_fn is None or not hasattr(runner, "world_model_provider"):
+        return
+    if not OmegaConf.select(cfg, "method.shared_rl", default=True):
+        return
+
+    def provider() -> Any:
+        from avid_rl.world_model.train import load_world_model
+
+        return load_world_model(phase_fn(cfg, data_summary)["model"])
+
+    runner.world_model_provider = provider
+    if OmegaConf.select(cfg, "planner._target_", default=None):
+        from hydra.utils import instantiate
+
+        def factory(model: Any, reward_fn: Any) -> Any:
+            made = instantiate(cfg.planner)
+            return made(model=model, reward_fn=reward_fn) if callable(made) and not hasattr(
+                made, "plan") else made
+
+        runner.planner_factory = factory
 
 
 def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
@@ -136,11 +192,12 @@ def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
     name = OmegaConf.select(cfg, "method.name")
     try:
         runner = build_runner(cfg.method)
+        datasets, data_summary = load_datasets(cfg, NEEDS.get(name))
+        attach_shared_rl(runner, cfg, data_summary)
         if translator is None and name in TRANSLATED:
-            translator, label = resolve_translator(cfg)
+            translator, label = resolve_translator(cfg, datasets, out, data_summary)
         else:
             label = "given" if translator is not None else "none"
-        datasets = load_datasets(cfg, NEEDS.get(name))
     except Exception as err:
         _write_failure(cfg, out, err)
         if OmegaConf.select(cfg, "method.raise_errors", default=True):
@@ -148,6 +205,7 @@ def run_method(cfg: DictConfig, out_dir: str | os.PathLike | None = None, *,
         log.exception("method %s failed before training; recorded in %s", name, out)
         return json.loads((out / RESULTS_FILE).read_text())
     log.info("method %s (translator: %s) -> %s", name, label, out)
+    runner.translator_label = label
     try:
         return runner.run(cfg, datasets, out, translator=translator)
     except Exception:
@@ -185,6 +243,6 @@ def runner_class(name: str) -> type[MethodRunner]:
 __all__ = [
     "NEEDS", "RESULTS_FILE", "RUNNERS", "TRIALS_FILE", "DataBudget", "MethodRunner",
     "TrialRecord", "build_results", "build_runner", "evaluate", "identity_translator",
-    "load_datasets", "resolve_translator", "run_method", "runner_class", "wilson_interval",
-    "write_results",
+    "attach_shared_rl", "load_datasets", "resolve_translator", "run_method", "runner_class",
+    "wilson_interval", "write_results",
 ]

@@ -275,21 +275,22 @@ def pixels_of(dataset: FrameDataset) -> torch.Tensor:
     return torch.as_tensor(dataset.frames.get(keys.PIXELS)).clone()
 
 
-def translate_all(pixels: torch.Tensor, translator: Translator | None, batch: int = 64
-                  ) -> torch.Tensor:
-    """Run ``translator`` over ``pixels`` in batches, checking it keeps uint8 [B, H, W, 3]."""
+def translate_frames(frames: TensorDictBase, translator: Translator | None) -> torch.Tensor:
+    """Translated uint8 pixels [N, H, W, 3] of flat ``frames`` (``None``: the raw pixels).
+
+    Goes through :func:`avid_rl.translation.apply_translator`, so a pixel translator, a
+    ``CycleGANTranslate`` transform and the oracle (which reads the frames' state) all work.
+    """
+    pixels = torch.as_tensor(frames.get(keys.PIXELS))
     if translator is None:
-        return pixels
-    out = []
-    with torch.no_grad():
-        for i in range(0, pixels.shape[0], batch):
-            chunk = pixels[i:i + batch]
-            res = translator(chunk)
-            if res.dtype != torch.uint8 or tuple(res.shape) != tuple(chunk.shape):
-                raise ValueError(f"translator must map uint8 {tuple(chunk.shape)} to the same "
-                                 f"shape and dtype, got {res.dtype} {tuple(res.shape)}")
-            out.append(res.cpu())
-    return torch.cat(out) if out else pixels
+        return pixels.clone()
+    from avid_rl.translation.translators import apply_translator
+
+    out = apply_translator(translator, frames)
+    if out.dtype != torch.uint8 or tuple(out.shape) != tuple(pixels.shape):
+        raise ValueError(f"translator must map uint8 {tuple(pixels.shape)} to the same shape "
+                         f"and dtype, got {out.dtype} {tuple(out.shape)}")
+    return out.cpu()
 
 
 def require_dataset(datasets: Mapping[str, FrameDataset], name: str, method: str
@@ -473,6 +474,7 @@ class MethodRunner:
     """
 
     name = "method"
+    translator_label: str | None = None  # where the translator came from (run_method sets it)
 
     def __init__(self, name: str | None = None, assumptions: Mapping[str, Any] | None = None,
                  eval: Mapping[str, Any] | None = None, preset_sizes: Any = None,
@@ -537,7 +539,9 @@ class MethodRunner:
             results = build_results(
                 **common, num_stages=num_stages, records=records, budget=trained.budget,
                 wall_time_s=time.perf_counter() - start, key_presses=trained.key_presses,
-                manual_interventions=trained.manual_interventions, extra=trained.extra)
+                manual_interventions=trained.manual_interventions,
+                extra={**trained.extra, "translator": self.translator_label}
+                if self.translator_label else trained.extra)
             write_results(out, results, records)
             log.info("%s: %s", self.name, results["success_rate"])
             return results

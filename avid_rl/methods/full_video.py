@@ -11,12 +11,11 @@ translator is the identity).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
 from avid_rl.methods.bco import BCORunner
-from avid_rl.methods.common import Translator, pixels_of, require_dataset, translate_all
+from avid_rl.methods.common import Translator, require_dataset, translate_frames
 
 
 class FullVideoRunner(BCORunner):
@@ -25,14 +24,10 @@ class FullVideoRunner(BCORunner):
     name = "full_video"
     demo_dataset = "human_demos"
 
-    def __init__(self, translate_batch: int = 64, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.translate_batch = int(translate_batch)
-
     def demo_frames(self, datasets: Mapping[str, FrameDataset],
                     translator: Translator | None) -> FrameDataset:
         human = require_dataset(datasets, self.demo_dataset, self.name)
-        translated = translate_all(pixels_of(human), translator, self.translate_batch)
+        translated = translate_frames(human.frames, translator)
         frames = human.frames.select(keys.EPISODE, keys.STEP, keys.STAGE, keys.INSTRUCTION,
                                      keys.ACTION).to_tensordict()
         frames.set(keys.PIXELS, translated)

@@ -38,7 +38,7 @@ from avid_rl.methods.common import (
     require_dataset,
     save_checkpoint,
     to_net,
-    translate_all,
+    translate_frames,
 )
 
 
@@ -292,7 +292,7 @@ class PixelSpaceRunner(MethodRunner):
                                   batch_size=self.batch_size, lr=self.lr, seed=seed)
         instr = torch.as_tensor(human.frames.get(keys.INSTRUCTION))
         marked = instr >= 0
-        translated = translate_all(pixels_of(human)[marked], translator)
+        translated = translate_frames(human.frames[marked], translator)
         positives = instruction_frames(translated, instr[marked], num_stages)
         clf = PixelStageClassifiers(num_stages, self.channels, self.hidden, size)
         clf_losses = fit_classifiers(clf, positives, pixels_of(random),

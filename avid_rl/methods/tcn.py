@@ -182,6 +182,10 @@ class TCNRunner(MethodRunner):
     """Single-view TCN reward + AVID's world model and latent CEM."""
 
     name = "tcn"
+    # set by run_method to share AVID's RL subroutine: () -> WorldModel (the pipeline's
+    # cached model) and (model, reward_fn) -> planner (``cfg.planner``); None: build our own
+    world_model_provider: Any = None
+    planner_factory: Any = None
 
     def __init__(self, embed_dim: int = 32, channels: int = 16, tcn_steps: int = 1000,
                  batch_size: int = 32, lr: float = 3e-4, margin: float = 0.2,
@@ -190,7 +194,7 @@ class TCNRunner(MethodRunner):
                  world_model_train: Mapping[str, Any] | None = None,
                  planner: Mapping[str, Any] | None = None, online_iterations: int = 0,
                  online_episodes: int = 5, online_train_steps: int = 200,
-                 **common: Any) -> None:
+                 shared_rl: bool = True, **common: Any) -> None:
         super().__init__(**common)
         self.embed_dim, self.channels = int(embed_dim), int(channels)
         self.tcn_steps, self.batch_size, self.lr = int(tcn_steps), int(batch_size), float(lr)
@@ -203,6 +207,8 @@ class TCNRunner(MethodRunner):
         self.online_train_steps = int(online_train_steps)
 
     def build_planner(self, model: Any, reward: TCNReward, seed: int) -> Any:
+        if self.planner_factory is not None:
+            return self.planner_factory(model, reward)
         from avid_rl.planners.cem import LatentCEM
 
         return LatentCEM(model, reward, action_dim=4, seed=seed, **self.planner_cfg)
@@ -227,21 +233,26 @@ class TCNRunner(MethodRunner):
         save_checkpoint(tcn.state_dict(), out_dir / "tcn.pt")
         targets = demo_targets(tcn, h_pix, h_videos)
 
-        model = WorldModel(image_size=size, action_dim=4, **self.world_model_cfg)
         wm_train = {"seed": seed, **self.world_model_train}
         robot = FrameDataset(random.frames.select(*STORED_KEYS).to_tensordict(), dict(random.meta))
-        wm_stats = train_world_model(model, robot, wm_train, out_dir / "world_model")
+        if self.world_model_provider is not None:  # AVID's own (cached) world model
+            model = self.world_model_provider()
+            wm_stats = {"source": "pipeline world_model phase"}
+        else:
+            model = WorldModel(image_size=size, action_dim=4, **self.world_model_cfg)
+            wm_stats = train_world_model(model, robot, wm_train, out_dir / "world_model")
         model.eval()
         for p in model.parameters():
             p.requires_grad_(False)
-        horizon_len = int(self.planner_cfg.get("horizon", 10)) * int(
-            self.planner_cfg.get("action_repeat", 1))
-        reward = TCNReward(tcn, model, targets, horizon_len)
-        policy = TCNPolicy(model, self.build_planner(model, reward, seed), reward)
+        reward = TCNReward(tcn, model, targets, 1)
+        planner = self.build_planner(model, reward, seed)
+        reward.horizon_len = int(getattr(planner, "horizon", 1)) * int(
+            getattr(planner, "action_repeat", 1))
+        policy = TCNPolicy(model, planner, reward)
 
         online_images = 0
         max_steps = self.max_steps(cfg)
-        steps_done = int(wm_stats.get("step", 0))
+        steps_done = int(wm_stats.get("step", 0) or 0)
         for it in range(self.online_iterations):
             seeds = [s + 60_000 + 1000 * it for s in eval_seeds(seed, self.online_episodes)]
             new = collect_online(policy, env, seeds, max_steps)
@@ -260,4 +271,4 @@ class TCNRunner(MethodRunner):
                                           online=online_images),
                        extra={"tcn_loss": tcn_losses[-1] if tcn_losses else None,
                               "world_model": {k: v for k, v in wm_stats.items()
-                                              if isinstance(v, int | float)}})
+                                              if isinstance(v, int | float | str)}})

@@ -20,7 +20,6 @@ online_iterations: ${oc.select:method.preset_sizes.${preset.name}.online_iterati
 online_episodes: ${oc.select:method.preset_sizes.${preset.name}.online_episodes,5}
 online_steps: null
 online_noise: 0.1
-translate_batch: 64
 eval:
   trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
   max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}

@@ -38,6 +38,9 @@ planner:          # avid_rl.planners.cem.LatentCEM arguments
 online_iterations: ${oc.select:method.preset_sizes.${preset.name}.online_iterations,0}
 online_episodes: ${oc.select:method.preset_sizes.${preset.name}.online_episodes,5}
 online_train_steps: 200
+# use AVID's own world model (pipeline cache) and planner (cfg.planner) when run by the
+# pipeline; false (or a direct runner.run) trains the world model below with `planner` here
+shared_rl: true
 eval:
   trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
   max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}
