@@ -151,11 +151,11 @@ class DrawerCabinet(composer.Entity):
 
     HALF_X = 0.11
     HALF_Y = 0.10
-    TOP_Z = 0.12
+    TOP_Z = 0.14  # leaves 3 cm over the cup so it cannot wedge under the top
     MAX_OPEN = 0.2
     DRAWER_FLOOR = 0.02  # world z of the drawer floor's top surface (cabinet frame)
     HANDLE_OFFSET = 0.04  # handle bar in front of the drawer face
-    HANDLE_Z = 0.065
+    HANDLE_Z = 0.07
 
     def _build(self) -> None:
         root = mjcf.RootElement(model="drawer_cabinet")
@@ -178,7 +178,7 @@ class DrawerCabinet(composer.Entity):
         drawer = body.add("body", name="drawer", pos=[0, 0, 0])
         self._drawer_body = drawer
         self._slide = drawer.add("joint", name="drawer_slide", type="slide", axis=[0, -1, 0],
-                                 range=[0, self.MAX_OPEN], limited=True, damping=3.0,
+                                 range=[0, self.MAX_OPEN], limited=True, damping=6.0,
                                  frictionloss=0.2, armature=0.05)
         light = [0.85, 0.65, 0.4, 1]
         ix, iy = hx - 0.013, hy - 0.012
@@ -193,8 +193,9 @@ class DrawerCabinet(composer.Entity):
         drawer.add("geom", name="d_back", type="box", size=[ix, 0.004, wall_h],
                    pos=[0, iy - 0.004, floor + wall_h], rgba=light, mass=0.05, **SOLID)
         face_y = -hy + 0.006
-        drawer.add("geom", name="d_face", type="box", size=[hx - 0.012, 0.006, 0.047],
-                   pos=[0, face_y, 0.06], rgba=light, mass=0.1, **SOLID)
+        face_half = (top - 0.013 - 0.013) / 2
+        drawer.add("geom", name="d_face", type="box", size=[hx - 0.012, 0.006, face_half],
+                   pos=[0, face_y, 0.013 + face_half], rgba=light, mass=0.1, **SOLID)
         metal = [0.8, 0.8, 0.85, 1]
         hy_bar = face_y - 0.006 - self.HANDLE_OFFSET
         self._handle = drawer.add(
