@@ -18,6 +18,7 @@ from torchrl.envs.utils import check_env_specs
 import avid_rl  # noqa: F401
 from avid_rl import keys
 from avid_rl.cli import config_dir
+from avid_rl.data.storage import save_frames
 from avid_rl.translation import (
     CycleGAN,
     CycleGANTranslate,
@@ -277,7 +278,12 @@ def test_translator_group_configs(tmp_path) -> None:
     assert set(cfg.train) >= {"epochs", "batch_size", "lr", "lambda_cycle", "lambda_identity",
                               "pool_size", "decay_start", "augmentation"}
     human, robot = paired_scenes(4, H)
-    trained = train_cyclegan(human, robot, _tiny_cfg(1), tmp_path, progress=False)
+    # frame datasets work as inputs: a frame TensorDict and a dataset folder on disk
+    robot_frames = TensorDict({keys.PIXELS: robot, keys.EPISODE: torch.zeros(4, dtype=torch.long)},
+                              batch_size=[4])
+    save_frames(tmp_path / "robot_random", robot_frames, {"kind": "robot_random"})
+    trained = train_cyclegan(TensorDict({keys.PIXELS: human}, [4]), tmp_path / "robot_random",
+                             _tiny_cfg(1), tmp_path, progress=False)
     cfg.checkpoint = str(tmp_path / "checkpoint.pt")
     loaded = build_translator(cfg)
     assert torch.equal(loaded(human), trained(human))

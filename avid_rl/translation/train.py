@@ -44,7 +44,7 @@ DEFAULT_BUILD: dict[str, Any] = {
 
 DEFAULT_TRAIN: dict[str, Any] = {
     "epochs": 20,
-    "decay_start": 10,          # epochs at constant LR before the linear decay to 0
+    "decay_start": 10,          # epochs at constant LR before the linear decay to 0 (<= epochs)
     "steps_per_epoch": 100,     # null: one pass over the larger domain
     "batch_size": 8,
     "lr": 2e-4,
@@ -103,8 +103,10 @@ def resolve_config(cfg: Any) -> dict[str, Any]:
     if train["epochs"] < 1 or train["batch_size"] < 1:
         raise ValueError(f"epochs and batch_size must be >= 1, got {train['epochs']}, "
                          f"{train['batch_size']}")
-    if not 0 <= train["decay_start"] <= train["epochs"]:
-        raise ValueError(f"decay_start {train['decay_start']} must lie in [0, epochs]")
+    if train["decay_start"] < 0:
+        raise ValueError(f"decay_start must be >= 0, got {train['decay_start']}")
+    # fewer epochs than decay_start (e.g. a smoke run): constant LR throughout
+    train["decay_start"] = min(int(train["decay_start"]), int(train["epochs"]))
     return {"name": cfg.get("name", "cyclegan"), "build": build, "train": train}
 
 
