@@ -1,0 +1,57 @@
+"""The whole main job at the smoke preset, end to end, and its phase cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from avid_rl.cli import config_dir
+from avid_rl.pipeline import PHASE_INPUTS, phase_key, run_job
+
+
+def smoke_cfg(tmp: Path, *overrides: str):
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        return compose("config", overrides=["preset=smoke", f"cache_dir={tmp / 'cache'}",
+                                            f"+run_dir={tmp / 'run'}", *overrides])
+
+
+def test_smoke_main_job_end_to_end(tmp_path: Path) -> None:
+    cfg = smoke_cfg(tmp_path)
+    out = run_job(cfg)
+    run = tmp_path / "run"
+    report = Path(out["report"])
+    assert report == run / "report.md" and report.is_file()
+    assert "AVID report: coffee" in report.read_text()
+    results = json.loads((run / "results.json").read_text())
+    assert results["status"] == "ok" and results["num_stages"] == 3
+    assert len(results["success_rate"]) == 3 and results["trials"] == 2
+    assert results["images"]["online"] > 0
+    assert (run / "eval" / "trials.csv").is_file() and (run / "eval" / "feedback.png").is_file()
+    for phase in ("collect", "translator", "instructions", "world_model", "classifiers"):
+        (folder,) = (tmp_path / "cache" / phase).iterdir()
+        assert (folder / "done.json").is_file(), phase
+    # A second run reuses every cached phase: nothing is recollected or retrained.
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").rglob("done.json")}
+    run_job(cfg)
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+def test_phase_keys_follow_their_inputs(tmp_path: Path) -> None:
+    base = smoke_cfg(tmp_path)
+    other_planner = smoke_cfg(tmp_path, "planner=random")
+    other_model = smoke_cfg(tmp_path, "world_model.build.latent_dim=4")
+    for phase in ("collect", "translator", "world_model", "classifiers"):
+        assert phase_key(base, PHASE_INPUTS[phase]) == phase_key(other_planner,
+                                                                 PHASE_INPUTS[phase])
+    assert phase_key(base, PHASE_INPUTS["world_model"]) != phase_key(
+        other_model, PHASE_INPUTS["world_model"])
+    assert phase_key(base, PHASE_INPUTS["translator"]) == phase_key(
+        other_model, PHASE_INPUTS["translator"])
+
+
+def test_unknown_job_is_named(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="teleport"):
+        run_job(smoke_cfg(tmp_path, "job=teleport"))
