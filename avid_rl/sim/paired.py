@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from dm_control import mjcf
 
-from avid_rl.sim.props import CUP_RADIUS
+from avid_rl.sim.props import CUP_RADIUS, HANDLE_RADIUS
 from avid_rl.sim.sawyer import FINGER_OPEN
 
 
@@ -20,7 +20,8 @@ def robot_state_from_human(task, human_physics) -> dict[str, np.ndarray]:
     """Read what a robot frame must copy from a human env's state.
 
     ``task`` is the human env's task (``env.task``); returns plain float arrays:
-    ``ee_pos`` (3), ``grip`` (1, 1 = closed), ``holding_cup`` (1), ``cup_qpos`` (7),
+    ``ee_pos`` (3), ``grip`` (1, 1 = closed), ``holding_cup`` (1), ``holding_handle`` (1),
+    ``cup_qpos`` (7),
     ``drawer_pos`` (1), ``button_pos`` (1) and the props' frame positions.
     """
     if task.embodiment_name != "human":
@@ -31,6 +32,7 @@ def robot_state_from_human(task, human_physics) -> dict[str, np.ndarray]:
         "ee_pos": emb.ee_pos(human_physics),
         "grip": np.array([1.0 if emb.grip(human_physics) >= 0.5 else 0.0]),
         "holding_cup": np.array([float(emb.holding_cup(human_physics))]),
+        "holding_handle": np.array([float(emb.holding_handle(human_physics))]),
         "cup_qpos": np.array(human_physics.bind(task.cup.joint).qpos, dtype=np.float64),
         "drawer_pos": np.zeros(1),
         "button_pos": np.zeros(1),
@@ -79,6 +81,8 @@ def apply_robot_state(robot_env, state: dict[str, np.ndarray]) -> float:
     closed = bool(state["grip"][0] >= 0.5)
     if closed and bool(state["holding_cup"][0]):
         opening = CUP_RADIUS
+    elif closed and bool(state.get("holding_handle", [0.0])[0]):
+        opening = HANDLE_RADIUS
     else:
         opening = 0.0 if closed else FINGER_OPEN
     arm.set_fingers(physics, opening)

@@ -19,6 +19,7 @@ VISUAL = {"contype": 0, "conaffinity": 0}
 CUP_RADIUS = 0.03
 CUP_HEIGHT = 0.08
 CUP_MASS = 0.1
+HANDLE_RADIUS = 0.011
 
 
 class Cup(composer.Entity):
@@ -199,7 +200,7 @@ class DrawerCabinet(composer.Entity):
         metal = [0.8, 0.8, 0.85, 1]
         hy_bar = face_y - 0.006 - self.HANDLE_OFFSET
         self._handle = drawer.add(
-            "geom", name="handle_bar", type="cylinder", size=[0.011, 0.026],
+            "geom", name="handle_bar", type="cylinder", size=[HANDLE_RADIUS, 0.026],
             pos=[0, hy_bar, self.HANDLE_Z], rgba=metal, mass=0.02, friction=[1.5, 0.01, 0.001],
             condim=4, **SOLID)
         for i, z in enumerate((self.HANDLE_Z - 0.02, self.HANDLE_Z + 0.02)):

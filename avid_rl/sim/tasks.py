@@ -157,8 +157,8 @@ class AvidTask(composer.Task):
         physics.forward()
         # let the cup settle and the fingers close before the first frame
         self.embodiment.before_step(physics, np.array([0, 0, 0, 1.0 if holding else -1.0]))
-        for _ in range(20):
-            self.embodiment.before_substep(physics, 0.0)
+        for i in range(20):
+            self.embodiment.before_substep(physics, 0.0, last=i == 19)
             physics.step()
 
     def before_step(self, physics, action, random_state) -> None:
@@ -195,8 +195,8 @@ class AvidTask(composer.Task):
 
     def privileged_state(self, physics) -> dict[str, np.ndarray]:
         state = self._state(physics)
-        return {k: np.asarray(v, dtype=np.float32).reshape(shape)
-                for k, shape in self.privileged_spec().items() for v in [state[k]]}
+        return {key: np.asarray(state[key], dtype=np.float32).reshape(shape)
+                for key, shape in self.privileged_spec().items()}
 
     def _state(self, physics) -> dict:
         raise NotImplementedError
