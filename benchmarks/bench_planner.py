@@ -6,7 +6,7 @@ median plan latency of each planner, the matmul FLOPs of one plan, the achieved 
 the float32 FLOP bound measured on this machine (a bare addmm chain of the same shapes),
 peak resident memory, and the latency at conf/planner/cem.yaml's defaults.
 
-    .venv/bin/python benchmarks/bench_planner.py [--repeats 15] [--threads N]
+    .venv/bin/python benchmarks/bench_planner.py [--repeats 15] [--threads 1]
 
 The machine may be shared: compare numbers from the same run only.
 """
@@ -64,7 +64,8 @@ def peak_rss_mb() -> float:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description="LatentCEM vs TorchRL CEMPlanner plan latency")
     p.add_argument("--repeats", type=int, default=15)
-    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch intra-op threads (0 = torch default; >1 thrashes on a busy machine)")
     a = p.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)

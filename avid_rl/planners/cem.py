@@ -329,9 +329,9 @@ class LatentCEM(LatentPlannerBase):
 
     def flops_per_plan(self, batch: int = 1) -> float:
         """Matmul FLOPs of the dynamics rollouts of one ``plan`` (2·m·n·k per matmul)."""
-        linears = _fusable_mlp(self.model)
-        if linears is None:  # noqa: SIM108
-            raise ValueError("flops_per_plan needs a WorldModel-style Linear/ELU dynamics MLP")
-        per_row = sum(2 * lin.in_features * lin.out_features for lin in linears[0])  # type: ignore
+        fusable = _fusable_mlp(self.model)
+        if fusable is None:
+            raise ValueError("flops_per_plan needs a WorldModel-style Linear/activation MLP")
+        per_row = sum(2 * lin.in_features * lin.out_features for lin in fusable[0])
         rows = batch * self.num_candidates * self.horizon * self.action_repeat
         return float(per_row * rows * self.iterations)
