@@ -203,3 +203,40 @@ def test_hydra_configs_instantiate_partially(name: str, cls: type) -> None:
     assert isinstance(planner, cls)
     td = planner(TensorDict({"latent": torch.zeros(2, D)}, batch_size=[2]))
     assert td["action"].shape == (2, A)
+
+
+def test_cem_drives_a_transformed_env_rollout() -> None:
+    from torchrl.data import Bounded, Composite, Unbounded
+    from torchrl.envs import EnvBase, TransformedEnv
+
+    from avid_rl.world_model import LatentEncode
+
+    class Pixels(EnvBase):
+        def __init__(self) -> None:
+            super().__init__(batch_size=torch.Size([]))
+            self.observation_spec = Composite(
+                pixels=Bounded(0, 255, (16, 16, 3), dtype=torch.uint8))
+            self.action_spec = Bounded(-1.0, 1.0, (4,))
+            self.reward_spec = Unbounded((1,))
+
+        def _reset(self, td=None):
+            return TensorDict({"pixels": torch.zeros(16, 16, 3, dtype=torch.uint8),
+                               "done": torch.zeros(1, dtype=torch.bool),
+                               "terminated": torch.zeros(1, dtype=torch.bool)}, [])
+
+        def _step(self, td):
+            px = (td["action"][:3].add(1).mul(100)).to(torch.uint8).expand(16, 16, 3).clone()
+            return TensorDict({"pixels": px, "reward": torch.zeros(1),
+                               "done": torch.zeros(1, dtype=torch.bool),
+                               "terminated": torch.zeros(1, dtype=torch.bool)}, [])
+
+        def _set_seed(self, seed):
+            return seed
+
+    model = WorldModel(latent_dim=8, image_size=16, channels=4, dynamics_hidden=[16]).eval()
+    env = TransformedEnv(Pixels(), LatentEncode(model))
+    cem = LatentCEM(model, lambda z: -z.pow(2).sum(-1), horizon=3, num_candidates=32,
+                    num_elites=4, iterations=2, seed=0)
+    roll = env.rollout(3, policy=cem)
+    assert roll["action"].shape == (3, 4) and roll["latent"].shape == (3, 8)
+    assert roll["action"].abs().max() <= 1.0
