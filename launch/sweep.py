@@ -5,8 +5,8 @@
     python launch/sweep.py --methods bc,bco --tasks coffee -- algorithm.eval.trials=4
     python launch/sweep.py --launcher submitit_slurm -- hydra.launcher.partition=gpu
 
-Steps: (1) warm the shared, cached pipeline phases (``job=collect``, and the translator /
-world-model jobs when the pipeline has them) once per task and seed, one after another,
+Steps: (1) warm the shared, cached pipeline phases (``launch/job.py job=warm``: collect,
+translator, world model) once per task and seed, one after another,
 so parallel jobs never race to build the same cache entry; (2) run
 ``launch/job.py -m method=... task=... seed=... preset=... +launcher=<launcher>`` (the
 ``avid-rl`` config; ``--entry avid-rl`` uses the main job itself) into the sweep
@@ -34,7 +34,6 @@ import aggregate  # noqa: E402
 METHODS = ("avid", "bc", "bco", "full_video", "pixel_space", "tcn")
 TASKS = ("coffee", "cup_retrieval")
 LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm", "ray")
-WARM_JOBS = ("collect", "translator", "world_model")  # shared phases, when JOBS has them
 
 
 def _csv(value: str) -> list[str]:
@@ -57,13 +56,6 @@ def avid_rl_command(entry: str = "job") -> list[str]:
     raise ValueError(f"unknown entry {entry!r}; choose one of {ENTRIES}")
 
 
-def warm_jobs() -> list[str]:
-    """Which of the shared phases the pipeline can run as a job."""
-    from avid_rl.pipeline import JOBS
-
-    return [j for j in WARM_JOBS if j in JOBS]
-
-
 def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence[str],
                    preset: str, launcher: str, sweep_dir: Path, overrides: Sequence[str],
                    warm: bool = True, entry: str = "job") -> tuple[list[list[str]], list[str]]:
@@ -76,12 +68,14 @@ def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence
     base = avid_rl_command(entry)
     pre = []
     if warm:
-        for job in warm_jobs():
-            for task in tasks:
-                for seed in seeds:
-                    run_dir = sweep_dir / ".warm" / f"{job}-{task}-seed{seed}"
-                    pre.append([*base, f"job={job}", f"task={task}", f"seed={seed}",
-                                f"preset={preset}", f"hydra.run.dir={run_dir}", *overrides])
+        # launch/job.py's job=warm builds collect + translator + world model; avid-rl can
+        # only collect
+        job = "warm" if entry == "job" else "collect"
+        for task in tasks:
+            for seed in seeds:
+                run_dir = sweep_dir / ".warm" / f"{task}-seed{seed}"
+                pre.append([*base, f"job={job}", f"task={task}", f"seed={seed}",
+                            f"preset={preset}", f"hydra.run.dir={run_dir}", *overrides])
     multirun = [*base, "-m", f"method={','.join(methods)}", f"task={','.join(tasks)}",
                 f"seed={','.join(seeds)}", f"preset={preset}", f"+launcher={launcher}",
                 f"hydra.sweep.dir={sweep_dir}",

@@ -19,8 +19,8 @@ sweep = importlib.util.module_from_spec(_spec)
 sys.modules["sweep"] = sweep
 _spec.loader.exec_module(sweep)
 
-# The methods the smoke sweep covers (see the note in docs/sweeps.md).
-SWEEP_METHODS = ["bc", "bco", "full_video", "pixel_space", "tcn"]
+# Every method of Tables I and II, AVID included (the pipeline runs it end to end).
+SWEEP_METHODS = ["avid", "bc", "bco", "full_video", "pixel_space", "tcn"]
 
 
 def test_commands_cover_the_grid(tmp_path: Path) -> None:
@@ -30,7 +30,7 @@ def test_commands_cover_the_grid(tmp_path: Path) -> None:
     assert "seed=0,1" in multi and "+launcher=submitit_local" in multi
     assert f"hydra.sweep.dir={tmp_path}" in multi and multi[-1] == "device=cpu"
     assert "++method.raise_errors=false" in multi
-    collect = [c for c in pre if "job=collect" in c]
+    collect = [c for c in pre if "job=warm" in c]
     assert len(collect) == 4  # once per task and seed, before the parallel jobs
     try:
         sweep.build_commands(["bogus"], ["coffee"], ["0"], "smoke", "basic", tmp_path, [])
