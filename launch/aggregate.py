@@ -333,7 +333,8 @@ def bar_plot(cells: dict[tuple[str, str], Cell], path: Path) -> Path:
 
     tasks = _order({t for _, t in cells}, TASK_ORDER)
     methods = _order({m for m, _ in cells}, METHOD_ORDER)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(max(8.0, 5.5 * len(tasks)), 4.4),
+                             squeeze=False)
     width = 0.8 / max(1, len(methods))
     for ax, task in zip(axes[0], tasks, strict=True):
         S = max((c.num_stages for (m, t), c in cells.items() if t == task), default=0)
@@ -357,6 +358,7 @@ def bar_plot(cells: dict[tuple[str, str], Cell], path: Path) -> Path:
             err = [[r - lo for r, (lo, _) in zip(rates, ci, strict=True)],
                    [hi - r for r, (_, hi) in zip(rates, ci, strict=True)]]
             ax.bar(xs, rates, width, yerr=err, capsize=2, label=label, color=color)
+            ax.plot(xs, rates, "_", color=color, markersize=8)  # visible even at 0%
         ax.set_xticks(range(S), [f"stage {i + 1}" for i in range(S)])
         ax.set_ylim(0, 1.05)
         ax.set_ylabel("success up to stage (95% Wilson)")
@@ -366,9 +368,9 @@ def bar_plot(cells: dict[tuple[str, str], Cell], path: Path) -> Path:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(lab, h)
             labels[lab] = lab
-    fig.legend(list(handles.values()), list(labels), fontsize=7, loc="lower center",
-               ncol=min(6, max(1, len(labels))), frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.legend(list(handles.values()), list(labels), fontsize=8, loc="lower center",
+               ncol=min(3, max(1, len(labels))), frameon=False)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
