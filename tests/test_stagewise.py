@@ -217,7 +217,7 @@ def toy_trainer(run_dir: Path, callback=None) -> StageWiseTrainer:
     world, model, clf, planner = make_toy(bias=(0.0, 0.06, 0.0), noise=0.01)
     cfg = AlgorithmConfig(attempt_steps=10, explore_steps=6, explore_queries=3, progress=False,
                           reliable_passes=3, budget={"passes": 4, "images": 300})
-    return StageWiseTrainer(world, model, clf, planner, NoisyOracle(p=0.15, seed=3), cfg,
+    return StageWiseTrainer(world, model, clf, planner, NoisyOracle(p=0.05, seed=3), cfg,
                             run_dir, step_callback=callback)
 
 

@@ -29,7 +29,7 @@ class PointWorld:
     """The 1-D point world; see the module docstring. Deterministic unless ``noise`` > 0."""
 
     def __init__(self, centers: tuple[float, ...] = (0.3, 0.55, 0.8), radius: float = 0.05,
-                 start: float = 0.05, gain: float = 0.1, image_size: int = 8, noise: float = 0.0,
+                 start: float = 0.05, gain: float = 0.05, image_size: int = 8, noise: float = 0.0,
                  trap: tuple[float, float] | None = None, action_dim: int = 4) -> None:
         if not centers:
             raise ValueError("PointWorld needs at least one stage centre")
@@ -80,7 +80,7 @@ class PointWorld:
 class PointModel(nn.Module):
     """Encoder latent = position (exact); dynamics z' = clip(z + gain * a0), gain fitted."""
 
-    def __init__(self, gain: float = 0.05) -> None:
+    def __init__(self, gain: float = 0.03) -> None:
         super().__init__()
         self.register_buffer("gain", torch.tensor(float(gain)))
         self.register_buffer("fits", torch.tensor(0))
@@ -107,18 +107,20 @@ class PointModel(nn.Module):
 
 
 class KernelClassifiers(nn.Module):
-    """C_i(z) = P_i / (P_i + N_i + λ·pool): kernel sums over labelled latents.
+    """C_i(z) = P_i / (P_i + N_i + λ·pool + b): kernel sums over labelled latents.
 
     ``P_i`` sums over stage ``i``'s positives (instruction latents + confirmed goal images),
     ``N_i`` over its labelled negatives, ``pool`` is the mean kernel over the retraining
-    pool (all robot frames as weak negatives, as in the paper's initial training). ``fit``
+    pool (all robot frames as weak negatives, as in the paper's initial training) and ``b``
+    a constant prior for "anything else is not this stage". ``fit``
     stores the pool; the classifier is nonparametric, so ``steps`` has nothing to iterate.
     """
 
     def __init__(self, positives: dict[int, list[float]], bandwidth: float = 0.02,
                  pool_weight: float = 0.2, max_labels: int = 256, tail: float = 0.01,
-                 max_pool: int = 128) -> None:
+                 max_pool: int = 128, background: float = 0.3) -> None:
         super().__init__()
+        self.background = background
         self.max_pool = max_pool
         self.tail = tail
         self.num_stages = max(positives)
@@ -143,7 +145,7 @@ class KernelClassifiers(nn.Module):
         p = self._kernel(z, getattr(self, f"pos_{stage}"))
         n = self._kernel(z, getattr(self, f"neg_{stage}"))
         pool = self._kernel(z, self.pool) / max(1, self.pool.shape[0])
-        return p / (p + n + self.pool_weight * pool + 1e-3)
+        return p / (p + n + self.pool_weight * pool + self.background)
 
     def _add(self, name: str, latents: torch.Tensor) -> None:
         cur = getattr(self, name)
@@ -217,7 +219,7 @@ def make_toy(centers: tuple[float, ...] = (0.3, 0.55, 0.8), bias: tuple[float, .
     """
     world = PointWorld(centers=centers, **world_kwargs)
     bias = bias or tuple(0.0 for _ in centers)
-    positives = {0: [world.start]}
+    positives = {0: [world.start + d for d in spread]}
     for i, (c, b) in enumerate(zip(centers, bias, strict=True), start=1):
         positives[i] = [c + b + d for d in spread]
     model = PointModel()

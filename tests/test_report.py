@@ -1,0 +1,144 @@
+"""Evaluation numbers (Wilson intervals, cumulative success), the Fig. 5 data, table and report."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import torch
+
+from avid_rl.learning.evaluate import (
+    EvalResult,
+    TrialResult,
+    evaluate,
+    evaluate_checkpoint,
+    feedback_proportions,
+    format_table,
+    plot_feedback,
+    run_trial,
+    wilson_interval,
+    write_video,
+)
+from avid_rl.learning.oracles import SimOracle
+from avid_rl.learning.report import write_report
+from avid_rl.learning.stagewise import AlgorithmConfig, StageWiseTrainer
+from avid_rl.learning.toy import make_toy
+
+
+def test_wilson_interval_values() -> None:
+    # reference values (Wilson score interval, z = 1.96)
+    assert wilson_interval(8, 10) == pytest.approx((0.4902, 0.9433), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(1, 1) == pytest.approx((0.2065, 1.0), abs=1e-4)
+    with pytest.raises(ValueError, match="trials"):
+        wilson_interval(0, 0)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(11, 10)
+
+
+def _result(passed: list[int], S: int = 3) -> EvalResult:
+    trials = [TrialResult(trial=i, seed=100 + i, stages_passed=p,
+                          stage_ok=[s < p for s in range(S)], tries=[1] * max(1, p), steps=10,
+                          unrecoverable=False, wall_s=0.1) for i, p in enumerate(passed)]
+    succ = [sum(p >= s for p in passed) for s in range(1, S + 1)]
+    return EvalResult(num_stages=S, trials=trials, successes=succ,
+                      rates=[k / len(passed) for k in succ],
+                      intervals=[wilson_interval(k, len(passed)) for k in succ], wall_s=1.0)
+
+
+def test_table_layout() -> None:
+    r = _result([3] * 8 + [1, 0])
+    md = format_table({"AVID (ours)": r, "BC": _result([3] * 9 + [2])}, task="Coffee")
+    lines = md.splitlines()
+    assert lines[0] == "| Supervision | Method | Coffee stage 1 | Coffee stage 2 | Coffee stage 3 |"
+    assert lines[2] == "| Human Demos | AVID (ours) | 90% [60, 98] | 80% [49, 94] | 80% [49, 94] |"
+    assert lines[3].startswith("| Human Demos | BC | 100% [72, 100] | 100% [72, 100] | 90%")
+    assert "10 trials" in md and "Wilson" in md
+    with pytest.raises(ValueError):
+        format_table({})
+
+
+def test_feedback_proportions_and_plot(tmp_path) -> None:
+    records = [{"attempt": 0, "kind": "attempt", "answer": False},
+               {"attempt": 0, "kind": "explore", "answer": True},  # not an attempt
+               {"attempt": 2, "kind": "attempt", "answer": True},
+               {"attempt": 3, "kind": "attempt", "answer": True}]
+    p = feedback_proportions(records, attempts=4, window=2)
+    assert p["failure"].tolist() == [1.0, 0.5, 0.0, 0.0]
+    assert p["none"].tolist() == [0.0, 0.5, 0.5, 0.0]
+    assert p["success"].tolist() == [0.0, 0.0, 0.5, 1.0]
+    q = feedback_proportions([], ["failure", "none", "success", "intervention"], window=10)
+    assert q["none"].tolist() == pytest.approx([0, 0.5, 1 / 3, 0.5])
+    png = plot_feedback(records, tmp_path / "fb.png", attempts=4)
+    img = iio.imread(png)
+    assert img.ndim == 3 and img.shape[0] > 100 and img.std() > 10
+
+
+def test_write_video_gif_and_mp4(tmp_path) -> None:
+    frames = [np.full((8, 8, 3), 30 * i, np.uint8) for i in range(5)]
+    gif = write_video(frames, tmp_path / "v.gif", scale=4)
+    assert iio.imread(gif, index=None).shape[:3] == (5, 32, 32)
+    mp4 = write_video(frames, tmp_path / "v.mp4", scale=4)
+    assert mp4.stat().st_size > 0
+    with pytest.raises(ValueError, match="format"):
+        write_video(frames, tmp_path / "v.avi")
+    with pytest.raises(ValueError, match="no frames"):
+        write_video([], tmp_path / "v.gif")
+
+
+def test_run_trial_is_strict_and_cumulative() -> None:
+    # stage 2's classifier is biased outside the true region and never corrected: the
+    # classifier "succeeds" but the ground truth says no, so the trial stops at stage 1.
+    world, model, clf, planner = make_toy(bias=(0.0, 0.09, 0.0))
+    cfg = AlgorithmConfig(attempt_steps=15, progress=False)
+    t = run_trial(world, model, clf, planner, cfg, seed=1, record=True)
+    assert t.stages_passed == 1 and t.stage_ok == [True, False, False]
+    assert len(t.frames) == t.steps + 1 and t.tries[0] == 1
+    world2, model2, clf2, planner2 = make_toy()
+    t2 = run_trial(world2, model2, clf2, planner2, cfg, seed=1)
+    assert t2.stages_passed == 3 and t2.stage_ok == [True, True, True]
+
+
+def test_train_evaluate_report_end_to_end(tmp_path) -> None:
+    world, model, clf, planner = make_toy(bias=(0.0, 0.06, 0.0))
+    cfg = AlgorithmConfig(attempt_steps=15, explore_steps=6, explore_queries=3, progress=False,
+                          budget={"passes": 6, "images": 2000},
+                          eval={"trials": 4, "videos": 2, "seed": 500})
+    run = tmp_path / "run"
+    tr = StageWiseTrainer(world, model, clf, planner, SimOracle(), cfg, run / "train")
+    summary = tr.run()
+    tr.close()
+    res = evaluate(world, model, clf, planner, cfg, run / "eval", training=summary,
+                   run_dir=run / "train")
+    assert res.rates == [1.0, 1.0, 1.0] and len(res.trials) == 4
+    rows = list(csv.DictReader((run / "eval" / "trials.csv").open()))
+    assert [r["seed"] for r in rows] == ["500", "501", "502", "503"]
+    assert rows[0]["stages_passed"] == "3" and rows[0]["stage3"] == "1"
+    assert {"video_0", "video_1", "feedback_png"} <= set(res.files)
+    saved = json.loads((run / "eval" / "eval.json").read_text())
+    assert saved["successes"] == [4, 4, 4] and saved["training"]["queries"] == summary["queries"]
+    report = write_report(run, res, task="toy", config={"alpha": cfg.alpha})
+    text = report.read_text()
+    assert report == run / "report.md"
+    assert "| Human Demos | AVID (ours) | 100% [51, 100]" in text
+    assert f"| feedback queries (key presses) | {summary['queries']} (success " in text
+    assert "](eval/feedback.png)" in text and "](eval/trial_00.gif)" in text
+    assert f"| online images | {summary['online_images']} |" in text
+    for link in ("eval/feedback.png", "eval/trial_01.gif", "eval/trials.csv"):
+        assert (run / link).is_file()
+
+    # eval-only from the checkpoint, into fresh (untrained) components
+    world3, model3, clf3, planner3 = make_toy(bias=(0.0, 0.06, 0.0))
+    before = clf3.prob(torch.tensor([[0.55]]), 2).item()
+    again = evaluate_checkpoint(run / "train", world3, model3, clf3, planner3, cfg,
+                                out_dir=tmp_path / "eval_only")
+    assert clf3.prob(torch.tensor([[0.55]]), 2).item() != before  # trained labels loaded
+    assert again.rates == res.rates
+    assert again.training["online_images"] == summary["online_images"]
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        evaluate_checkpoint(tmp_path / "missing", world3, model3, clf3, planner3, cfg)
