@@ -8,6 +8,8 @@ on 128 held-out scenes, peak RSS. The reference is the CycleGAN paper's size (Re
 ngf=ndf=64, batch 1, fp32); the default is conf/translator/cyclegan.yaml.
 
 Rerun: .venv/bin/python benchmarks/bench_cyclegan.py [--seconds 150] [--threads 2]
+(use --threads 1 when other jobs share the CPU: two threads on a loaded 2-core machine
+spend most of their time waiting for each other)
 """
 
 from __future__ import annotations
