@@ -119,7 +119,7 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     rows = list(csv.DictReader((run / "eval" / "trials.csv").open()))
     assert [r["seed"] for r in rows] == ["500", "501", "502", "503"]
     assert rows[0]["stages_passed"] == "3" and rows[0]["stage3"] == "1"
-    assert {"video_0", "video_1", "feedback_png"} <= set(res.files)
+    assert {"video_0", "video_1", "feedback_png", "queries_csv"} <= set(res.files)
     saved = json.loads((run / "eval" / "eval.json").read_text())
     assert saved["successes"] == [4, 4, 4] and saved["training"]["queries"] == summary["queries"]
     report = write_report(run, res, task="toy", config={"alpha": cfg.alpha})

@@ -29,7 +29,7 @@ import torch
 from tqdm.auto import tqdm
 
 from avid_rl import keys
-from avid_rl.learning.oracles import read_query_log, stage_reached
+from avid_rl.learning.oracles import read_query_log, stage_reached, write_query_csv
 from avid_rl.learning.stagewise import (
     ATTEMPT_LOG,
     QUERY_LOG,
@@ -161,11 +161,12 @@ def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner
 def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
              cfg: AlgorithmConfig, out_dir: str | os.PathLike,
              training: dict[str, Any] | None = None, run_dir: str | os.PathLike | None = None,
-             image_scale: int = 4) -> EvalResult:
+             image_scale: int = 4, task: str = "task") -> EvalResult:
     """Run ``cfg.eval.trials`` trials on seeds ``cfg.eval.seed + i``; write the results.
 
     ``training`` is the trainer's :meth:`summary` (key presses, images, interventions);
-    ``run_dir`` the training run folder, whose query log gives the Fig. 5 plot.
+    ``run_dir`` the training run folder, whose query log gives the Fig. 5 plot (and is
+    copied as ``queries.csv``); ``task`` names the table's columns.
     """
     ev = cfg.eval
     if ev.trials < 1:
@@ -185,7 +186,7 @@ def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
                         intervals=[wilson_interval(k, len(trials)) for k in successes],
                         wall_s=time.monotonic() - t0, training=dict(training or {}))
     result.files["trials_csv"] = str(write_trials_csv(trials, S, out / "trials.csv"))
-    result.files["table_md"] = str(write_table(result, out / "table.md"))
+    result.files["table_md"] = str(write_table(result, out / "table.md", task=task))
     for t in trials:
         if t.frames:
             path = out / f"trial_{t.trial:02d}.{ev.video_format}"
@@ -196,6 +197,7 @@ def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
         attempts = _attempt_outcomes(Path(run_dir) / ATTEMPT_LOG)
         png = plot_feedback(records, out / "feedback.png", attempts=attempts)
         result.files["feedback_png"] = str(png)
+        result.files["queries_csv"] = str(write_query_csv(records, out / "queries.csv"))
     (out / "eval.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
     result.files["eval_json"] = str(out / "eval.json")
     return result
@@ -203,7 +205,8 @@ def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
 
 def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
                         classifiers: Classifiers, planner: Planner, cfg: AlgorithmConfig,
-                        out_dir: str | os.PathLike | None = None) -> EvalResult:
+                        out_dir: str | os.PathLike | None = None, task: str = "task"
+                        ) -> EvalResult:
     """Eval only: load the trainer checkpoint's model and classifiers, then :func:`evaluate`."""
     ck = load_checkpoint(run_dir)
     model.load_state_dict(ck["model"])
@@ -221,7 +224,7 @@ def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
     run_dir = Path(run_dir)
     return evaluate(env, model, classifiers, planner, cfg,
                     out_dir if out_dir is not None else run_dir / "eval",
-                    training=training, run_dir=run_dir)
+                    training=training, run_dir=run_dir, task=task)
 
 
 # ---------------------------------------------------------------------------------------------

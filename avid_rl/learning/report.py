@@ -77,7 +77,7 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
                          f"tries per stage {t.tries}")
         lines.append("")
     lines += ["## Raw files", ""]
-    for k in ("trials_csv", "eval_json", "table_md"):
+    for k in ("trials_csv", "eval_json", "table_md", "queries_csv"):
         if k in files:
             lines.append(f"- `{k}`: [{Path(files[k]).name}]({_rel(files[k], run_dir)})")
     for name in ("queries.jsonl", "attempts.jsonl", "queries.csv"):
