@@ -265,3 +265,16 @@ def test_hydra_configs_build() -> None:
     from avid_rl.world_model.train import DEFAULT_TRAIN
 
     assert set(train) == set(DEFAULT_TRAIN)
+
+
+def test_short_episodes_train_without_pictures(tmp_path: Path) -> None:
+    short = moving_square_dataset(num_episodes=4, length=5, image_size=32, seed=2)
+    m = WorldModel(**SMALL)
+    out = train_world_model(m, short, {**TRAIN, "steps": 2, "seq_len": 4, "prediction_k": 8},
+                            tmp_path)
+    assert out["step"] == 2
+    with pytest.raises(ValueError, match="seq_len"):
+        train_world_model(m, short, {**TRAIN, "steps": 2, "seq_len": 6, "resume": False},
+                          tmp_path / "x")
+    with pytest.raises(ValueError, match="unknown"):
+        train_world_model(m, short, {"stepz": 3}, tmp_path / "y")

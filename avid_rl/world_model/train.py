@@ -178,7 +178,9 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     c = _cfg(cfg)
     out = check_writable(out_dir)
     B, T = int(c["batch_size"]), int(c["seq_len"])
-    _check_dataset(dataset, max(T, int(c["prediction_k"]) + 1), model)
+    # the prediction strips need episodes of prediction_k + 1 frames; plain training does not
+    need = max(T, int(c["prediction_k"]) + 1) if c["pictures"] else T
+    _check_dataset(dataset, need, model)
     device = torch.device(c["device"])
     model.to(device)
     loss_fn = WorldModelLoss(model, obs_std=c["obs_std"], free_nats=c["free_nats"],
@@ -201,8 +203,8 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     if logger is None:
         logger = CSVLogger(exp_name="world_model", log_dir=str(out))
     buffer = dataset.sequence_buffer(T, B * T, generator=gen)
-    pics = _picture_batch(dataset, int(c["num_pictures"]), int(c["prediction_k"]) + 1,
-                          int(c["seed"]) + 1)
+    pics = (_picture_batch(dataset, int(c["num_pictures"]), int(c["prediction_k"]) + 1,
+                           int(c["seed"]) + 1) if c["pictures"] else None)
 
     def checkpoint() -> None:
         save_world_model(model, ckpt_path, optimizer=opt.state_dict(), step=step,
