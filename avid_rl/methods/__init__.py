@@ -163,8 +163,12 @@ def attach_shared_rl(runner: MethodRunner, cfg: DictConfig, data_summary: dict[s
     if OmegaConf.select(cfg, "planner._target_", default=None):
         from hydra.utils import instantiate
 
+        sizes = dict(getattr(runner, "planner_cfg", {}) or {})
+
         def factory(model: Any, reward_fn: Any) -> Any:
-            made = instantiate(cfg.planner)
+            # AVID's planner class and settings; the method's own sizes on top (TCN decodes
+            # and embeds every predicted frame, so it cannot afford AVID's candidate count)
+            made = instantiate(cfg.planner, **sizes)
             return made(model=model, reward_fn=reward_fn) if callable(made) and not hasattr(
                 made, "plan") else made
 

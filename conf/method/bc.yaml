@@ -7,9 +7,9 @@ _target_: avid_rl.methods.bc.BCRunner
 assumptions: {stage_aware: false, human_obs: false, robot_obs: true, robot_actions: true}
 preset_sizes:
   smoke: {train_steps: 3, batch_size: 8, eval_trials: 2, eval_steps: 8}
-  quick: {train_steps: 1500}
+  quick: {train_steps: 1000, batch_size: 32}
   paper: {train_steps: 5000}
-train_steps: ${oc.select:method.preset_sizes.${preset.name}.train_steps,1500}
+train_steps: ${oc.select:method.preset_sizes.${preset.name}.train_steps,1000}
 batch_size: ${oc.select:method.preset_sizes.${preset.name}.batch_size,64}
 lr: 1.0e-3
 loss: mse          # mse | nll (Gaussian with a learned diagonal std)

@@ -6,7 +6,8 @@ assumptions: {stage_aware: false, human_obs: true, robot_obs: false, robot_actio
 preset_sizes:
   smoke: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0,
           eval_trials: 2, eval_steps: 8}
-  quick: {inverse_steps: 1500, policy_steps: 1500, online_iterations: 1, online_episodes: 5}
+  quick: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1,
+          online_episodes: 3}
   paper: {inverse_steps: 5000, policy_steps: 5000, online_iterations: 2, online_episodes: 10}
 inverse_steps: ${oc.select:method.preset_sizes.${preset.name}.inverse_steps,1500}
 policy_steps: ${oc.select:method.preset_sizes.${preset.name}.policy_steps,1500}

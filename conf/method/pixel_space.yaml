@@ -9,7 +9,8 @@ preset_sizes:
   smoke: {dynamics_steps: 3, classifier_steps: 3, batch_size: 8, attempt_steps: 3,
           max_attempts: 1, num_candidates: 8, num_elites: 2, iterations: 1, horizon: 2,
           replan_every: 2, eval_trials: 2, eval_steps: 8}
-  quick: {dynamics_steps: 1500, classifier_steps: 800}
+  quick: {dynamics_steps: 800, classifier_steps: 400, num_candidates: 32, num_elites: 4,
+          iterations: 2, horizon: 4}
   paper: {dynamics_steps: 5000, classifier_steps: 2000, num_candidates: 200, num_elites: 20}
 dynamics_steps: ${oc.select:method.preset_sizes.${preset.name}.dynamics_steps,1500}
 classifier_steps: ${oc.select:method.preset_sizes.${preset.name}.classifier_steps,800}

@@ -8,7 +8,8 @@ preset_sizes:
   smoke: {tcn_steps: 3, batch_size: 8, wm_steps: 3, wm_batch: 4, wm_seq: 4, latent_dim: 8,
           wm_channels: 8, horizon: 2, num_candidates: 8, num_elites: 2, iterations: 1,
           online_iterations: 0, eval_trials: 2, eval_steps: 8, neg_gap: 3}
-  quick: {tcn_steps: 1000, wm_steps: 1500, online_iterations: 1}
+  quick: {tcn_steps: 500, wm_steps: 1500, online_iterations: 0, num_candidates: 32,
+          num_elites: 4, iterations: 2, horizon: 5}
   paper: {tcn_steps: 3000, wm_steps: 5000, online_iterations: 3, online_episodes: 10,
           num_candidates: 500, num_elites: 50}
 embed_dim: 32
@@ -29,7 +30,9 @@ world_model_train:  # avid_rl.world_model.train.train_world_model keys
   seq_len: ${oc.select:method.preset_sizes.${preset.name}.wm_seq,8}
   prediction_k: ${oc.select:method.preset_sizes.${preset.name}.wm_seq,8}
   num_pictures: 2
-planner:          # avid_rl.planners.cem.LatentCEM arguments
+# LatentCEM sizes. Through the pipeline these go on top of AVID's cfg.planner (same class
+# and settings): every candidate step is decoded and embedded, so TCN needs fewer.
+planner:
   horizon: ${oc.select:method.preset_sizes.${preset.name}.horizon,8}
   num_candidates: ${oc.select:method.preset_sizes.${preset.name}.num_candidates,100}
   num_elites: ${oc.select:method.preset_sizes.${preset.name}.num_elites,10}
