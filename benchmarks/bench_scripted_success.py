@@ -25,7 +25,10 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=150)
     parser.add_argument("--max-speed", type=float, default=0.6)
     parser.add_argument("--noise", type=float, default=0.1)
+    parser.add_argument("--figure", default=None,
+                        help="write a PNG strip of each combination's seed-0 demo here")
     args = parser.parse_args()
+    strips = []
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
     for task in TASK_NAMES:
         for embodiment in ("robot", "human"):
@@ -35,7 +38,11 @@ def main() -> None:
             for seed in tqdm(range(args.episodes), desc=f"{task}/{embodiment}", leave=False):
                 env._random_state = np.random.RandomState(seed)  # fresh seed, same build
                 ctrl = ScriptedController(task, embodiment, rng=seed, noise=args.noise)
-                _, actions, stages = run_demo(env, ctrl, args.max_steps)
+                steps, actions, stages = run_demo(env, ctrl, args.max_steps)
+                if seed == 0 and args.figure:
+                    frames = [ts.observation["pixels"] for ts in steps]
+                    picks = np.linspace(0, len(frames) - 1, 12).round().astype(int)
+                    strips.append(np.concatenate([frames[i] for i in picks], axis=1))
                 final = int(stages[-1])
                 stage_counts[:final] += 1
                 if final == env.task.num_stages:
@@ -61,6 +68,12 @@ def main() -> None:
                     break
         print(f"{task:14s} random robot actions: stage-1 rate {reached / args.episodes:.2f} "
               f"({reached}/{args.episodes}, {args.max_steps} steps each)")
+    if args.figure:
+        import imageio.v2 as imageio
+
+        grid = np.concatenate(strips, axis=0)
+        imageio.imwrite(args.figure, np.kron(grid, np.ones((2, 2, 1), np.uint8)))
+        print("demo strips (rows: coffee robot/human, cup_retrieval robot/human):", args.figure)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,16 @@
 docs/architecture.md "Simulator" and docs/sim.md).
 """
 
-import avid_rl  # noqa: F401  (sets MUJOCO_GL and the torch-before-dm_control order)
-from avid_rl.sim.tasks import (
+import os
+
+# Mesa llvmpipe renders on the calling thread: a 64x64 frame is too small for its worker
+# threads to pay for their hand-offs (on the shared 2-core machine CPU time per step was
+# about the same or lower, and wall time no worse). Mesa reads it when the first GL
+# context is made, so it is set before any rendering; export it to override.
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import avid_rl  # noqa: E402,F401  (sets MUJOCO_GL and the torch-before-dm_control order)
+from avid_rl.sim.tasks import (  # noqa: E402
     DEFAULT_WORKSPACE_HIGH,
     DEFAULT_WORKSPACE_LOW,
     EMBODIMENTS,
