@@ -13,8 +13,8 @@ from dm_control import composer, mjcf
 
 TABLE_HALF = (0.62, 0.42)
 TABLE_CENTRE_Y = 0.1
-CAMERA_POS = (0.0, -0.7, 0.95)
-CAMERA_TARGET = (0.0, 0.12, 0.14)
+CAMERA_POS = (0.0, -0.75, 1.1)
+CAMERA_TARGET = (0.0, 0.16, 0.2)
 
 
 def look_at_xyaxes(pos, target) -> list[float]:
