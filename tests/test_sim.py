@@ -137,6 +137,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"workspace_low": (0, 0)}, "3 numbers"),
     ({"final_stage": "sideways"}, "unknown final_stage"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
+    ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])
 def test_bad_inputs_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -29,6 +29,7 @@ class Embodiment:
         self.cup: Cup | None = None
         self.cabinet: DrawerCabinet | None = None
         self.machine = None
+        self.skin_range = (0.0, 1.0)  # human skin tone range: 0 light .. 1 dark
         self._action = np.zeros(4)
 
     def set_props(self, cup: Cup, cabinet: DrawerCabinet | None, machine) -> None:
@@ -155,7 +156,7 @@ class HumanEmbodiment(Embodiment):
         arena.attach(self.arm)
 
     def initialize(self, physics, ee_start, random_state, holding_cup: bool = False) -> None:
-        self.arm.randomize_look(physics, random_state)
+        self.arm.randomize_look(physics, random_state, self.skin_range)
         self._ee = np.clip(np.asarray(ee_start, dtype=np.float64), self.low, self.high)
         self._action = np.zeros(4)
         self._attached = None

@@ -84,8 +84,12 @@ class AvidTask(composer.Task):
                  image_size: int = 64, control_timestep: float = 0.05,
                  physics_timestep: float = 0.005, shadows: bool = False,
                  workspace_low=DEFAULT_WORKSPACE_LOW, workspace_high=DEFAULT_WORKSPACE_HIGH,
-                 max_speed: float = 0.6) -> None:
+                 max_speed: float = 0.6, skin_range=(0.0, 1.0)) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
+        skin_range = tuple(float(v) for v in skin_range)
+        if len(skin_range) != 2 or not 0.0 <= skin_range[0] <= skin_range[1] <= 1.0:
+            raise ValueError(f"skin_range must be (lo, hi) with 0 <= lo <= hi <= 1 (0 light, "
+                             f"1 dark), got {skin_range!r}")
         _check_choice(f"setting for task {self.NAME!r}", setting, self.SETTINGS)
         if not isinstance(image_size, (int, np.integer)) or image_size <= 0:
             raise ValueError(f"image_size must be a positive int, got {image_size!r}")
@@ -117,6 +121,7 @@ class AvidTask(composer.Task):
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
         self.embodiment: Embodiment = cls(low, high, max_speed)
+        self.embodiment.skin_range = skin_range
         self.embodiment.install(self._arena)
         self.cup = Cup()
         self._arena.add_free_entity(self.cup)
