@@ -253,18 +253,10 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     from avid_rl.learning.evaluate import evaluate
     from avid_rl.learning.report import write_report
     from avid_rl.learning.stagewise import StageWiseTrainer
-    from avid_rl.world_model.train import load_world_model
 
     run_dir = run_dir_of(cfg)
-    _, data = collect_phase(cfg)
-    translator = build_translator_from(cfg, translator_phase(cfg, data))
-    instr = instructions_phase(cfg, data, translator)
-    wm = world_model_phase(cfg, data)
-    world_model = load_world_model(wm["model"])
-    cl = classifiers_phase(cfg, data, load_instructions(instr), world_model)
-    classifiers = build_classifiers(cfg)
-    classifiers.load_state_dict(torch.load(cl["path"], weights_only=True))
-
+    summary, _, world_model, classifiers = _trained_components(cfg)
+    data, instr, wm = summary["data"], summary["instructions"], summary["world_model"]
     algo = algorithm_cfg(cfg)
     env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed)))
     model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "train")
@@ -277,8 +269,11 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     eval_env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
     result = evaluate(eval_env, model, classifiers, planner, algo, run_dir / "eval",
                       training=training, run_dir=run_dir / "train")
+    held = wm["held_out"]
     extra = {"instruction images": instr["figure"], "translator": cfg.translator.name,
-             "world model (held out)": wm["held_out"]}
+             "world model (held out)": f"reconstruction PSNR {held['recon_psnr']:.1f} dB; "
+             f"{held['k']}-step prediction MSE {held['pred_latent_mse']:.3g} (latent), "
+             f"{held['pred_pixel_mse']:.3g} (pixels)"}
     report = write_report(run_dir, result, task=cfg.task.name, extra=extra, config=plain(cfg))
     write_results(cfg, run_dir, result, data, training)
     log.info("AVID on %s: per-stage success %s", cfg.task.name,
@@ -322,9 +317,125 @@ def run_main(cfg: DictConfig) -> dict[str, Any]:
     return run_method(cfg, run_dir_of(cfg))
 
 
+def human_demos_of(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
+    """The collected sim demos, or the user's own ingested videos (``data.human_demos_path``)."""
+    path = OmegaConf.select(cfg, "data.human_demos_path")
+    if not path:
+        return data
+    ds = FrameDataset.load(path)  # FileNotFoundError names the folder
+    return {**data, "human_demos": {"path": str(path), "frames": len(ds),
+                                    "episodes": int(ds.frames.get(keys.EPISODE).max()) + 1}}
+
+
+def ingest_job(cfg: DictConfig) -> dict[str, Any]:
+    """``job=ingest ingest.videos=DIR ingest.stages=FILE``: real videos → a demo dataset."""
+    from avid_rl.data.video import ingest_videos
+
+    ing = cfg.ingest
+    if not ing.videos or not ing.stages:
+        raise ValueError("job=ingest needs ingest.videos=<folder> and ingest.stages=<yaml/json>")
+    out = Path(ing.out or Path(cfg.cache_dir) / "ingested" / Path(ing.videos).name)
+    frames = ingest_videos(ing.videos, ing.stages, out, image_size=int(cfg.env.image_size))
+    log.info("ingested %d frames into %s; use it with data.human_demos_path=%s",
+             frames.shape[0], out, out)
+    return {"path": str(out), "frames": int(frames.shape[0])}
+
+
+def _trained_components(cfg: DictConfig) -> tuple[dict[str, Any], Any, Any, Any]:
+    """Data summary, translator, world model and classifiers of ``cfg`` (cached phases)."""
+    from avid_rl.world_model.train import load_world_model
+
+    _, data = collect_phase(cfg)
+    data = human_demos_of(cfg, data)
+    translator = build_translator_from(cfg, translator_phase(cfg, data))
+    instr = instructions_phase(cfg, data, translator)
+    wm = world_model_phase(cfg, data)
+    world_model = load_world_model(wm["model"])
+    cl = classifiers_phase(cfg, data, load_instructions(instr), world_model)
+    classifiers = build_classifiers(cfg)
+    classifiers.load_state_dict(torch.load(cl["path"], weights_only=True))
+    return {"data": data, "instructions": instr, "world_model": wm, "classifiers": cl}, \
+        translator, world_model, classifiers
+
+
+def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
+    """``job=evaluate``: evaluate the checkpoint of this run folder's Algorithm 1 training."""
+    from avid_rl.learning.evaluate import evaluate_checkpoint
+    from avid_rl.learning.report import write_report
+
+    run_dir = Path(OmegaConf.select(cfg, "checkpoint_dir") or run_dir_of(cfg))
+    if not (run_dir / "train" / "checkpoint.pt").is_file():
+        raise FileNotFoundError(f"no trained checkpoint at {str(run_dir / 'train')!r}; run the "
+                                "main job first or set +checkpoint_dir=<run folder>")
+    summary, _, world_model, classifiers = _trained_components(cfg)
+    algo = algorithm_cfg(cfg)
+    model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "train")
+    env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+    result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
+                                 build_planner(cfg, world_model), algo, run_dir / "eval")
+    report = write_report(run_dir, result, task=cfg.task.name, config=plain(cfg))
+    write_results(cfg, run_dir, result, summary["data"], result.training)
+    log.info("per-stage success %s; report: %s", [f"{r:.0%}" for r in result.rates], report)
+    return {"report": str(report), "success_rate": result.rates}
+
+
+def fidelity_job(cfg: DictConfig) -> dict[str, Any]:
+    """``job=fidelity``: score identity / this run's translator / oracle on held-out demos.
+
+    Held-out human demos (new seeds) are re-rendered as the robot in the very same state
+    (the paired oracle); each translator is scored by per-pixel L1 and PSNR against those
+    renders, and by how often the stage classifiers put its output in the same stage.
+    """
+    from avid_rl.data.collect import ScriptedPolicy, record_episode
+    from avid_rl.data.preview import image_grid
+    from avid_rl.translation import IdentityTranslator, fidelity_report
+    from avid_rl.translation.translators import OracleTranslator
+
+    summary, translator, world_model, classifiers = _trained_components(cfg)
+    env = make_env(cfg, "human")
+    episodes = []
+    for i in range(int(cfg.fidelity.episodes)):
+        seed = 7_000_000 + int(cfg.seed) * 1000 + i
+        policy = ScriptedPolicy(cfg.task.name, "human", seed, float(cfg.data.scripted_noise))
+        episodes.append(record_episode(env, policy, int(cfg.task.demo_steps), seed,
+                                       stop_on_success=True, record_actions=False))
+    frames = torch.cat(episodes)
+    human = frames.get(keys.PIXELS)
+    oracle = OracleTranslator(cfg.task.name, image_size=int(cfg.env.image_size),
+                              **dict(cfg.task.get("sim") or {}))
+    paired = oracle.translate_frames(frames)
+
+    def stage_of(pixels: torch.Tensor) -> torch.Tensor:
+        latent = encode(world_model, pixels)
+        probs = torch.stack([classifiers.prob(latent, s) for s in
+                             range(int(cfg.task.num_stages) + 1)], -1)
+        return probs.argmax(-1)
+
+    translators = {"identity": IdentityTranslator(), cfg.translator.name: translator,
+                   "oracle": lambda px: paired}
+    run_dir = run_dir_of(cfg)
+    rows = fidelity_report(human, paired, translators, run_dir / "fidelity.csv",
+                           classifier=stage_of, batch_size=human.shape[0])
+    idx = torch.linspace(0, human.shape[0] - 1, 8).long()
+    with torch.no_grad():
+        shown = [human[idx], translator(human[idx]) if callable(translator) else human[idx],
+                 paired[idx]]
+    import imageio.v3 as iio
+
+    grid = image_grid(torch.stack(shown).numpy()).repeat(2, 0).repeat(2, 1)
+    iio.imwrite(run_dir / "fidelity.png", grid)
+    for row in rows:
+        log.info("fidelity %-10s L1 %.4f  PSNR %.2f dB  stage agreement %s", row["translator"],
+                 row["l1"], row["psnr_db"], row["stage_agreement"])
+    return {"csv": str(run_dir / "fidelity.csv"), "rows": rows}
+
+
 JOBS: dict[str, Callable[[DictConfig], Any]] = {
     "main": run_main,
     "collect": lambda cfg: collect_phase(cfg)[1],
+    "ingest": ingest_job,
+    "evaluate": evaluate_job,
+    "fidelity": fidelity_job,
 }
 
 

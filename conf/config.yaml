@@ -15,7 +15,9 @@ defaults:
   - preset: quick
 
 seed: 0
-job: main  # or one phase: see avid_rl.pipeline.JOBS
+# main (the whole pipeline) | collect | ingest | evaluate | fidelity (avid_rl.pipeline.JOBS)
+job: main
+run_dir: null  # null: Hydra's run folder (hydra.run.dir below)
 device: cpu
 # Artefacts of each phase are cached under here by a hash of the config they depend on,
 # so a rerun (or another run sharing a phase) reuses them instead of recomputing.
@@ -43,6 +45,13 @@ data:
     setting_changes: ${task.budget.setting_changes}
     settings: []  # empty: cycle through every setting of the task
   robot_demos: {episodes: 10, steps: "${task.demo_steps}"}
+  # Use your own videos as the human demos: a dataset written by job=ingest.
+  human_demos_path: null
+
+# job=ingest: ingest.videos=<folder of mp4/gif/frame folders> ingest.stages=<yaml: name -> steps>
+ingest: {videos: null, stages: null, out: null}
+# job=fidelity: held-out human demos scored against their paired robot renders
+fidelity: {episodes: 3}
 
 hydra:
   run:

@@ -15,7 +15,7 @@ from avid_rl.pipeline import PHASE_INPUTS, phase_key, run_job
 def smoke_cfg(tmp: Path, *overrides: str):
     with initialize_config_dir(config_dir(), version_base="1.3"):
         return compose("config", overrides=["preset=smoke", f"cache_dir={tmp / 'cache'}",
-                                            f"+run_dir={tmp / 'run'}", *overrides])
+                                            f"run_dir={tmp / 'run'}", *overrides])
 
 
 def test_smoke_main_job_end_to_end(tmp_path: Path) -> None:
