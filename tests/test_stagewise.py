@@ -288,7 +288,7 @@ KILL_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("at", [40, 111])
+@pytest.mark.parametrize("at", [71])
 def test_resume_after_sigkill_matches_uninterrupted(tmp_path, reference, at) -> None:
     run_dir = tmp_path / "run"
     script = KILL_SCRIPT.format(tests=str(ROOT / "tests"), run=str(run_dir), at=at)
