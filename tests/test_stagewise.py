@@ -15,6 +15,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from avid_rl.data.storage import load_frames
 from avid_rl.learning.explore import query_schedule
 from avid_rl.learning.oracles import FeedbackOracle, NoisyOracle, SimOracle
 from avid_rl.learning.stagewise import (
@@ -117,6 +118,10 @@ def test_success_moves_on_then_reverse_pass(tmp_path) -> None:
     assert model.fit_sizes == [] and clf.fits == 0  # no retraining on success
     assert len(tr) == 6 * 4  # every executed transition is in the dataset
     assert tr.counters["clean_streak"] == 1
+    saved, meta = load_frames(tr.save_dataset(tmp_path / "online"))
+    assert saved.shape[0] == 24 and saved.get("pixels").dtype == torch.uint8
+    assert saved.get("label").tolist().count(1) == 5  # positives; the 6th is the live frame
+    assert meta["counters"]["pass"] == 1
     tr.close()
 
 

@@ -610,6 +610,15 @@ class StageWiseTrainer:
         online.set(keys.EPISODE, online.get(keys.EPISODE) + int(init.get(keys.EPISODE).max()) + 1)
         return torch.cat([init, online])
 
+    def save_dataset(self, path: str | os.PathLike) -> Path:
+        """The online frames so far as one :mod:`avid_rl.data.storage` dataset (for reuse)."""
+        frames = self.online_frames()
+        if not frames.shape[0]:
+            raise ValueError("no online frames yet: run some attempts before save_dataset")
+        meta = {"source": "avid_rl.learning.StageWiseTrainer", "run_dir": str(self.run_dir),
+                "counters": dict(self.counters), "config": asdict(self.cfg)}
+        return save_frames(path, frames, meta)
+
     def stacked_goal_images(self) -> dict[int, torch.Tensor]:
         """Goal images confirmed by the oracle, per stage: uint8 [n, H, W, 3]."""
         return {s: torch.stack(v) for s, v in sorted(self.goal_images.items()) if v}
