@@ -261,7 +261,10 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed)))
     model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "train")
     planner = build_planner(cfg, world_model)
-    oracle = instantiate(cfg.oracle)
+    oracle_kwargs = {}
+    if "frames_dir" in cfg.oracle and not Path(cfg.oracle.frames_dir).is_absolute():
+        oracle_kwargs["frames_dir"] = str(run_dir / "train" / cfg.oracle.frames_dir)
+    oracle = instantiate(cfg.oracle, **oracle_kwargs)
     initial = load_dataset(data, "robot_random").frames.to_tensordict()
     with StageWiseTrainer(env, model, classifiers, planner, oracle, algo, run_dir / "train",
                           initial_data=initial) as trainer:

@@ -141,7 +141,9 @@ class StageClassifiers(nn.Module):
 
     # ------------------------------------------------------------------- checkpoint
     def get_extra_state(self) -> dict[str, Any]:
-        state: dict[str, Any] = {"background": self.background}
+        # the sampler's RNG too, so a resumed run refits exactly as an uninterrupted one
+        state: dict[str, Any] = {"background": self.background,
+                                 "generator": self.generator.get_state()}
         for i in range(self.num_stages + 1):
             state[f"positives_{i}"] = self.positives[i]
             state[f"negatives_{i}"] = self.negatives[i]
@@ -149,6 +151,8 @@ class StageClassifiers(nn.Module):
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
         self.background = state["background"]
+        if "generator" in state:
+            self.generator.set_state(state["generator"])
         self.positives = [state[f"positives_{i}"] for i in range(self.num_stages + 1)]
         self.negatives = [state[f"negatives_{i}"] for i in range(self.num_stages + 1)]
 
