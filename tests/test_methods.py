@@ -381,6 +381,18 @@ def test_stagewise_policy_forward_reset_and_give_up() -> None:
     assert [e["prob"] for e in policy.log] == pytest.approx([0.1, 0.9, 0.2, 0.3])
 
 
+def test_pixel_space_attempts_follow_avids_evaluation() -> None:
+    from avid_rl.methods.pixel_space import PixelSpaceRunner
+
+    flags = dict(stage_aware=True, human_obs=True, robot_obs=False, robot_actions=False)
+    runner = PixelSpaceRunner(assumptions=flags, attempt_steps=5)
+    cfg = {"task": {"num_stages": 3}, "algorithm": {"K": 3, "eval": {"max_tries": None}}}
+    assert runner.attempts(cfg) == 3 and runner.max_steps(cfg) == 3 * 3 * 2 * 5
+    cfg["algorithm"]["eval"]["max_tries"] = 2
+    assert runner.attempts(cfg) == 2
+    assert PixelSpaceRunner(assumptions=flags, max_attempts=1).attempts(cfg) == 1
+
+
 def test_tcn_triplets_respect_windows() -> None:
     videos = [(0, 20), (20, 50), (50, 53)]  # the last is too short for neg_gap=5
     a, p, n = sample_triplets(videos, 500, pos_window=2, neg_gap=5,

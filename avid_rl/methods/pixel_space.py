@@ -203,7 +203,8 @@ class StageWisePixelPolicy:
     def __init__(self, planner: PixelCEM, num_stages: int, alpha: float, max_attempts: int,
                  attempt_steps: int, replan_every: int = 1) -> None:
         self.planner, self.num_stages = planner, int(num_stages)
-        self.alpha, self.max_attempts = float(alpha), int(max_attempts)
+        self.alpha = float(alpha)
+        self.max_attempts = None if max_attempts is None else int(max_attempts)
         self.attempt_steps, self.replan_every = int(attempt_steps), max(1, int(replan_every))
         self.log: list[dict[str, Any]] = []
         self.reset()
@@ -254,7 +255,7 @@ class PixelSpaceRunner(MethodRunner):
 
     def __init__(self, dynamics_steps: int = 2000, classifier_steps: int = 1000,
                  batch_size: int = 32, lr: float = 1e-3, channels: int = 16, hidden: int = 64,
-                 augment_pad: int = 2, alpha: float = 0.8, max_attempts: int = 3,
+                 augment_pad: int = 2, alpha: float = 0.8, max_attempts: int | None = None,
                  attempt_steps: int | None = None, replan_every: int = 1,
                  planner: Mapping[str, Any] | None = None, **common: Any) -> None:
         super().__init__(**common)
@@ -263,7 +264,8 @@ class PixelSpaceRunner(MethodRunner):
         self.channels, self.hidden, self.augment_pad = int(channels), int(hidden), int(augment_pad)
         if not 0.0 < float(alpha) < 1.0:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        self.alpha, self.max_attempts = float(alpha), int(max_attempts)
+        self.alpha = float(alpha)
+        self.max_attempts = None if max_attempts is None else int(max_attempts)
         self.attempt_steps, self.replan_every = attempt_steps, int(replan_every)
         self.planner_cfg = dict(planner or {})
 
@@ -272,12 +274,23 @@ class PixelSpaceRunner(MethodRunner):
             return int(self.attempt_steps)
         return math.ceil(int(cfg_select(cfg, "task.demo_steps", 60)) / max(1, num_stages))
 
+    def attempts(self, cfg: Any) -> int:
+        """Forward attempts per stage: as set, else AVID's evaluation setting
+        (``algorithm.eval.max_tries``, else ``algorithm.K``), else 3."""
+        k = self.max_attempts
+        if k is None:
+            k = cfg_select(cfg, "algorithm.eval.max_tries", None) or cfg_select(
+                cfg, "algorithm.K", None) or 3
+        if int(k) < 1:
+            raise ValueError(f"max_attempts must be >= 1, got {k}")
+        return int(k)
+
     def max_steps(self, cfg: Any) -> int:
         """Unless set: room for every stage's K forward attempts and resets."""
         if self.eval_cfg.get("max_steps") is not None:
             return int(self.eval_cfg["max_steps"])
         S = int(cfg_select(cfg, "task.num_stages", 1))
-        return S * self.max_attempts * 2 * self._attempt_steps(cfg, S)
+        return S * self.attempts(cfg) * 2 * self._attempt_steps(cfg, S)
 
     def train(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: Path, *,
               translator: Translator | None, env: Any) -> Trained:
@@ -302,7 +315,7 @@ class PixelSpaceRunner(MethodRunner):
                         out_dir / "pixel_space.pt")
         attempt_steps = self._attempt_steps(cfg, num_stages)
         planner = PixelCEM(dyn, clf, seed=seed, **self.planner_cfg)
-        policy = StageWisePixelPolicy(planner, num_stages, self.alpha, self.max_attempts,
+        policy = StageWisePixelPolicy(planner, num_stages, self.alpha, self.attempts(cfg),
                                       int(attempt_steps), self.replan_every)
         pretraining = len(random)
         if translator is not None and "human_random" in datasets:
@@ -311,4 +324,4 @@ class PixelSpaceRunner(MethodRunner):
                        extra={"dynamics_loss": dyn_losses[-1] if dyn_losses else None,
                               "classifier_loss": clf_losses[-1] if clf_losses else None,
                               "attempt_steps": int(attempt_steps), "alpha": self.alpha,
-                              "max_attempts": self.max_attempts})
+                              "max_attempts": self.attempts(cfg)})

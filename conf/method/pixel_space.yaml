@@ -10,7 +10,7 @@ preset_sizes:
           max_attempts: 1, num_candidates: 8, num_elites: 2, iterations: 1, horizon: 2,
           replan_every: 2, eval_trials: 2, eval_steps: 8}
   quick: {dynamics_steps: 800, classifier_steps: 400, num_candidates: 32, num_elites: 4,
-          iterations: 2, horizon: 4}
+          iterations: 2, horizon: 4, replan_every: 10}
   paper: {dynamics_steps: 5000, classifier_steps: 2000, num_candidates: 200, num_elites: 20}
 dynamics_steps: ${oc.select:method.preset_sizes.${preset.name}.dynamics_steps,1500}
 classifier_steps: ${oc.select:method.preset_sizes.${preset.name}.classifier_steps,800}
@@ -21,7 +21,8 @@ hidden: 64
 augment_pad: 2
 # AVID's alpha and K (paper: 0.8 and 3), shared with the algorithm config when it has them
 alpha: ${oc.select:algorithm.alpha,0.8}
-max_attempts: ${oc.select:method.preset_sizes.${preset.name}.max_attempts,${oc.select:algorithm.K,3}}
+# null: algorithm.eval.max_tries (AVID's evaluation), else algorithm.K, else 3
+max_attempts: ${oc.select:method.preset_sizes.${preset.name}.max_attempts,null}
 attempt_steps: ${oc.select:method.preset_sizes.${preset.name}.attempt_steps,${oc.select:algorithm.attempt_steps,null}}  # null: demo_steps / S
 replan_every: ${oc.select:method.preset_sizes.${preset.name}.replan_every,5}  # pixel MPC is expensive
 planner:
