@@ -27,7 +27,12 @@ def config_dir() -> str:
 def _app(cfg: DictConfig) -> None:
     from avid_rl.pipeline import run_job
 
-    run_job(cfg)
+    result = run_job(cfg)
+    if isinstance(result, dict) and result.get("report"):
+        rates = ", ".join(f"{r:.0%}" for r in result.get("success_rate", []))
+        print(f"\navid-rl {cfg.job} done: {cfg.method.name} on {cfg.task.name} "
+              f"({cfg.preset.name} preset); per-stage success [{rates}]")
+        print(f"report: {result['report']}")
 
 
 def main() -> None:

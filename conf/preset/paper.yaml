@@ -1,5 +1,6 @@
 # @package _global_
-# The paper's data budgets (Table I) and hyperparameters (alpha = 0.8, K = 3).
+# The paper's data budgets (Table I) and hyperparameters (alpha = 0.8, K = 3): hours on a
+# CPU, meant for a GPU. Online budget = the paper's online images for the task.
 preset:
   name: paper
 data:
@@ -7,3 +8,15 @@ data:
   human_random: {episodes: "${task.budget.human_random_episodes}", steps: 30}
   robot_random: {episodes: "${task.budget.robot_random_episodes}", steps: 30}
   robot_demos: {episodes: "${task.budget.human_demos}"}
+translator:
+  train: {epochs: 40, decay_start: 20, steps_per_epoch: null, batch_size: 8}
+world_model:
+  train: {steps: 20000, batch_size: 32, seq_len: 10}
+planner: {num_candidates: 1000, num_elites: 100, iterations: 5, horizon: 10}
+algorithm:
+  alpha: 0.8
+  K: 3
+  attempt_steps: 30
+  retrain: {model_steps: 500, classifier_steps: 500, every: 1}
+  budget: {images: "${task.budget.online_images}", passes: 20}
+  eval: {trials: 10}

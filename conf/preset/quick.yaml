@@ -1,5 +1,5 @@
 # @package _global_
-# The default main job: small models, results a person can look at (≤ 30 min on CPU).
+# The default main job: small models, results a person can look at (≤ 30 min on 2 CPU cores).
 preset:
   name: quick
 data:
@@ -7,3 +7,19 @@ data:
   human_random: {episodes: 5, steps: 30}
   robot_random: {episodes: 60, steps: 30}
   robot_demos: {episodes: 10}
+translator:
+  train: {epochs: 6, decay_start: 3, steps_per_epoch: 80, batch_size: 8}
+world_model:
+  train: {steps: 800, batch_size: 12, seq_len: 8, image_every: 400, checkpoint_every: 200}
+planner:              # the RL loop re-plans every step: a lighter CEM than the benchmark's
+  num_candidates: 300
+  num_elites: 30
+  iterations: 3
+  horizon: 8
+algorithm:
+  attempt_steps: 20
+  explore_steps: 6
+  explore_queries: 2
+  retrain: {model_steps: 100, classifier_steps: 200, every: 2, pool_size: 1500}
+  budget: {images: 800, passes: 3}
+  eval: {trials: 10, videos: 3}
