@@ -232,47 +232,22 @@ def collect_all(
     results = {}
     noise = float(data.scripted_noise)
     for offset, name in enumerate(which):
-        seed = base + 100_000 * (offset + 1)
         d = data[name]
-        if name in ("human_demos", "robot_demos"):
-            embodiment = name.split("_")[0]
-            envs = [make_env(cfg, embodiment)]
-            results[name] = _collect(
-                name,
-                envs,
-                lambda s, e=embodiment: ScriptedPolicy(cfg.task.name, e, s, noise),
-                int(d.episodes),
-                int(d.steps),
-                seed,
-                out_dir,
-                meta,
-                demos=True,
-            )
-        elif name == "human_random":
-            envs = [make_env(cfg, "human")]
-            results[name] = _collect(
-                name,
-                envs,
-                lambda s: SmoothRandomPolicy(np.random.default_rng(s)),
-                int(d.episodes),
-                int(d.steps),
-                seed,
-                out_dir,
-                meta,
-            )
-        else:
+        embodiment = name.split("_")[0]
+        demos = name.endswith("_demos")
+        if name == "robot_random":
             # the person changes the setting n times: n + 1 segments, cycling the settings
             segments = [settings[i % len(settings)] for i in range(int(d.setting_changes) + 1)]
             built = {s: make_env(cfg, "robot", setting=s) for s in dict.fromkeys(segments)}
             envs = [built[s] for s in segments]
-            results[name] = _collect(
-                name,
-                envs,
-                lambda s: SmoothRandomPolicy(np.random.default_rng(s)),
-                int(d.episodes),
-                int(d.steps),
-                seed,
-                out_dir,
-                meta,
-            )
+        else:
+            envs = [make_env(cfg, embodiment)]
+        if demos:
+            def make_policy(s: int, e: str = embodiment) -> Any:
+                return ScriptedPolicy(cfg.task.name, e, s, noise)
+        else:
+            def make_policy(s: int) -> Any:
+                return SmoothRandomPolicy(np.random.default_rng(s))
+        results[name] = _collect(name, envs, make_policy, int(d.episodes), int(d.steps),
+                                 base + 100_000 * (offset + 1), out_dir, meta, demos=demos)
     return results
