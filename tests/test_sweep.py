@@ -1,6 +1,6 @@
 """The comparison sweep end to end: launch/sweep.py under submitit's local executor.
 
-Real collection (smoke preset, coffee task) through the pipeline's cached collect phase,
+Real collection (smoke preset, both tasks) through the pipeline's cached collect phase,
 every method as a separate submitit job, then Tables I and II from the run folders.
 """
 
@@ -45,19 +45,19 @@ def test_smoke_sweep_submitit_local(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     proc = subprocess.run(
         [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods",
-         ",".join(SWEEP_METHODS), "--tasks", "coffee", "--seeds", "0", "--preset", "smoke",
-         "--launcher", "submitit_local", "--sweep-dir", str(out)],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=540)
+         ",".join(SWEEP_METHODS), "--tasks", "coffee,cup_retrieval", "--seeds", "0",
+         "--preset", "smoke", "--launcher", "submitit_local", "--sweep-dir", str(out)],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     agg = out / "aggregate"
     for name in ("table1.md", "table2.md", "table1.csv", "table2.csv", "runs.csv",
                  "success.png"):
         assert (agg / name).is_file(), name
     runs = list(csv.DictReader((agg / "runs.csv").open()))
-    assert sorted(r["method"] for r in runs) == sorted(SWEEP_METHODS)
+    assert sorted(r["method"] for r in runs) == sorted(SWEEP_METHODS * 2)
     assert {r["status"] for r in runs} == {"ok"}, runs
     rows = list(csv.DictReader((agg / "table2.csv").open()))
-    assert len(rows) == 3 * len(SWEEP_METHODS)  # coffee: 3 stages per method
+    assert len(rows) == (3 + 5) * len(SWEEP_METHODS)  # coffee 3 + cup retrieval 5 stages
     assert {int(r["trials"]) for r in rows} == {2}
     t1 = {r["method"]: r for r in csv.DictReader((agg / "table1.csv").open())}
     assert t1["bc"]["robot_actions"] == "True" and float(t1["bc"]["pretraining"]) == 0
