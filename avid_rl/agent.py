@@ -26,6 +26,9 @@ from avid_rl.envs.avid_env import AvidEnv
 RewardFn = Callable[[torch.Tensor], torch.Tensor]
 # Everything MuJoCo integrates, including mocap targets and equality switches.
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+# Model fields the tasks randomise per episode (prop placement, the human's look).
+_RANDOMISED_MODEL_FIELDS = ("body_pos", "body_quat", "geom_pos", "geom_quat", "geom_size",
+                            "geom_rgba")
 
 
 class SimRobot:
@@ -33,7 +36,8 @@ class SimRobot:
 
     Observations are ``(pixels, privileged state)``; the state carries ``predicates`` and
     ``unrecoverable`` for the oracle and the manual-intervention count. Snapshots hold the
-    full MuJoCo integration state, so a resumed run continues from the very same scene.
+    full MuJoCo integration state, the per-episode randomised model fields and the env's
+    RNG, so a resumed run continues from the very same scene and draws the same next ones.
     """
 
     def __init__(self, env: AvidEnv) -> None:
@@ -65,24 +69,32 @@ class SimRobot:
         model, data = physics.model.ptr, physics.data.ptr
         state = np.empty(mujoco.mj_stateSize(model, _STATE_SPEC))
         mujoco.mj_getState(model, data, state, _STATE_SPEC)
+        kind, key, pos, has_gauss, gauss = self.env._rng.get_state()
         return {
             "mj_state": torch.from_numpy(state),
             "stage": int(self.env._stage),
             "steps": int(self.env._steps),
+            "model": {name: torch.from_numpy(getattr(model, name).copy())
+                      for name in _RANDOMISED_MODEL_FIELDS},
+            "rng": [kind, torch.from_numpy(key.astype(np.int64)), int(pos), int(has_gauss),
+                    float(gauss)],
             "pixels": None if self._td is None else self._td.get(keys.PIXELS).clone(),
         }
 
     def restore(self, snapshot: dict[str, Any]) -> None:
+        if self._td is None:  # a fresh process: build the episode, then overwrite its state
+            self._td = self.env.reset()
         physics = self.env.physics
+        for name, value in snapshot.get("model", {}).items():
+            getattr(physics.model.ptr, name)[:] = torch.as_tensor(value).numpy()
+        if "rng" in snapshot:
+            kind, key, pos, has_gauss, gauss = snapshot["rng"]
+            key = torch.as_tensor(key).numpy().astype(np.uint32)
+            self.env._rng.set_state((kind, key, int(pos), int(has_gauss), float(gauss)))
         state = np.asarray(torch.as_tensor(snapshot["mj_state"]).numpy(), dtype=np.float64)
         mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state, _STATE_SPEC)
         mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
         self.env._stage, self.env._steps = int(snapshot["stage"]), int(snapshot["steps"])
-        if self._td is None:
-            self._td = self.env.reset()
-            mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state, _STATE_SPEC)
-            mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
-            self.env._stage, self.env._steps = int(snapshot["stage"]), int(snapshot["steps"])
         if snapshot.get("pixels") is not None:
             self._td.set(keys.PIXELS, torch.as_tensor(snapshot["pixels"]))
 
