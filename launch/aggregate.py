@@ -19,12 +19,13 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from avid_rl.learning.evaluate import wilson_interval as _wilson
 
 RESULTS_FILE = "results.json"
 HYDRA_CONFIG = Path(".hydra") / "config.yaml"
@@ -43,18 +44,11 @@ PAPER_ASSUMPTIONS = {
     "bco": (False, False, True, False), "bc": (False, False, True, True)}
 TASK_ORDER = ("coffee", "cup_retrieval")
 TASK_LABELS = {"coffee": "Coffee making", "cup_retrieval": "Cup retrieval"}
-Z95 = 1.959964
 
 
-def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """95% Wilson score interval (same formula as avid_rl.methods.common)."""
-    if trials <= 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """95% Wilson interval (avid_rl.learning.evaluate's); no trials: the whole [0, 1]."""
+    return _wilson(successes, trials) if trials > 0 else (0.0, 1.0)
 
 
 @dataclass

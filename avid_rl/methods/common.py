@@ -14,7 +14,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import math
 import os
 import time
 import traceback
@@ -32,6 +31,7 @@ from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, check_writable, episode_bounds
+from avid_rl.learning.evaluate import wilson_interval  # one definition, shared with AVID
 
 log = logging.getLogger("avid_rl.methods")
 
@@ -61,19 +61,6 @@ def identity_translator(pixels: torch.Tensor) -> torch.Tensor:
 
 
 # --------------------------------------------------------------------------- statistics
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion (sane at 0/n and n/n)."""
-    if trials < 0 or not 0 <= successes <= max(trials, 0):
-        raise ValueError(f"need 0 <= successes <= trials, got {successes} of {trials}")
-    if trials == 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 @dataclass
 class DataBudget:
     """Images a method used, counted as in Table I of the paper."""
