@@ -37,6 +37,8 @@ from avid_rl.envs.avid_env import make_env
 log = logging.getLogger("avid_rl")
 
 DONE_FILE = "done.json"
+# classifiers.pt holds its training images (v2), not latents of the encoder of the day (v1)
+CLASSIFIERS_FORMAT = 2
 
 
 def _resolved(cfg: DictConfig, sections: Sequence[str]) -> dict[str, Any]:
@@ -67,9 +69,12 @@ PHASE_INPUTS["classifiers"] = (*PHASE_INPUTS["translator"], "world_model", "clas
 class Phase:
     """A cached pipeline phase: ``run(out_dir)`` is called only when no finished output exists."""
 
-    def __init__(self, cfg: DictConfig, name: str, sections: Sequence[str] | None = None):
+    def __init__(self, cfg: DictConfig, name: str, sections: Sequence[str] | None = None,
+                 version: int = 1):
         self.name = name
         self.key = phase_key(cfg, sections or PHASE_INPUTS[name])
+        if version != 1:  # a new on-disk format: never reuse the old one
+            self.key = hashlib.sha256(f"{self.key}-v{version}".encode()).hexdigest()[:12]
         self.dir = Path(cfg.cache_dir) / name / f"{cfg.task.name}-{self.key}"
 
     @property
@@ -219,15 +224,17 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
     """
     from avid_rl.world_model.classifiers import precision_recall
 
-    phase = Phase(cfg, "classifiers")
+    phase = Phase(cfg, "classifiers", version=CLASSIFIERS_FORMAT)
 
     def run(out: Path) -> dict[str, Any]:
         classifiers = build_classifiers(cfg)
         for stage, images in instructions.items():
-            classifiers.add_positives(stage, encode(world_model, images))
+            classifiers.add_positives(stage, images)
         robot = load_dataset(data, "robot_random").frames
-        latents = encode(world_model, robot.get(keys.PIXELS))
-        classifiers.fit(steps=int(cfg.classifier.train.steps), negatives_pool=latents)
+        pixels = robot.get(keys.PIXELS).contiguous()
+        classifiers.fit(encode=lambda px: encode(world_model, px),
+                        steps=int(cfg.classifier.train.steps), negatives_pool=pixels)
+        latents = encode(world_model, pixels)
         torch.save(classifiers.state_dict(), out / "classifiers.pt")
         predicates = robot.get(keys.STATE).get("predicates").bool()
         labels = torch.cat([~predicates.any(-1, keepdim=True), predicates], -1)

@@ -50,7 +50,7 @@ class FixedClassifiers(KernelClassifiers):
     def add_negatives(self, stage: int, latents: torch.Tensor) -> None:
         self.calls.append(("neg", stage))
 
-    def fit(self, negatives_pool: torch.Tensor, steps: int) -> None:
+    def fit(self, encode, negatives_pool: torch.Tensor, steps: int) -> None:
         self.fits += 1
 
 

@@ -187,7 +187,7 @@ def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
     assert pr["precision"] > 0.9 and pr["recall"] > 0.9, pr
     assert (c.log_prob(lat, 1) <= 0).all() and c.prob(lat, 1).shape == (130,)
     c.add_negatives(1, pos[:1])
-    assert len(c.training_set(1)[1]) == 300 + 1 + 5
+    assert c.num_examples(1) == (10, 300 + 1 + 5)
     torch.save(c.state_dict(), tmp_path / "c.pt")
     c2 = StageClassifiers(num_stages=2, latent_dim=D, hidden=[16])
     c2.load_state_dict(torch.load(tmp_path / "c.pt", weights_only=True))

@@ -89,19 +89,24 @@ class Model(Protocol):
 
 @runtime_checkable
 class Classifiers(Protocol):
-    """Stage success classifiers C_0..C_S on latents (C_0: the initial state)."""
+    """Stage success classifiers C_0..C_S on latents (C_0: the initial state).
+
+    Their training sets are images, encoded by the current encoder at every :meth:`fit`:
+    a latent kept across a world-model update would be stale."""
 
     def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
         """C_stage(latent [B, D]) in (0, 1), shape [B]."""
 
-    def add_positives(self, stage: int, latents: torch.Tensor) -> None:
-        """Add labelled successes [n, D] for ``stage`` (kept until the next :meth:`fit`)."""
+    def add_positives(self, stage: int, images: torch.Tensor) -> None:
+        """Add labelled successes, uint8 images [n, H, W, 3], for ``stage``."""
 
-    def add_negatives(self, stage: int, latents: torch.Tensor) -> None:
-        """Add labelled failures [n, D] for ``stage``."""
+    def add_negatives(self, stage: int, images: torch.Tensor) -> None:
+        """Add labelled failures, uint8 images [n, H, W, 3], for ``stage``."""
 
-    def fit(self, negatives_pool: torch.Tensor, steps: int) -> None:
-        """Retrain all C_0..C_S; ``negatives_pool`` [M, D] are robot frames used as negatives."""
+    def fit(self, encode: Callable[[torch.Tensor], torch.Tensor],
+            negatives_pool: torch.Tensor, steps: int) -> Any:
+        """Retrain all C_0..C_S on their images encoded by ``encode`` now;
+        ``negatives_pool`` [M, H, W, 3] are robot frames used as negatives."""
 
     def state_dict(self) -> dict[str, Any]: ...
 
@@ -521,14 +526,13 @@ class StageWiseTrainer:
 
     def _label_current(self, stage: int, positive: bool) -> None:
         pixels = self._current[0]
-        latent = encode_one(self.model, pixels)
         if positive:
             self.goal_images.setdefault(stage, []).append(pixels.clone())
-            self.classifiers.add_positives(stage, latent)
+            self.classifiers.add_positives(stage, pixels[None])
             self._current_label = 1
         else:
             self.negative_images.setdefault(stage, []).append(pixels.clone())
-            self.classifiers.add_negatives(stage, latent)
+            self.classifiers.add_negatives(stage, pixels[None])
             self._current_label = 0
 
     def _env_step(self, action: torch.Tensor, goal: int) -> None:
@@ -577,13 +581,11 @@ class StageWiseTrainer:
         if frames.shape[0] > r.pool_size:
             idx = torch.as_tensor(self.np_rng.choice(frames.shape[0], r.pool_size, replace=False))
             pool = frames[idx]
-        with torch.no_grad():
-            if pool.shape[0]:
-                latents = torch.cat([self.model.encode(pool[i:i + 256].get(keys.PIXELS))
-                                     for i in range(0, pool.shape[0], 256)])
-            else:
-                latents = encode_one(self.model, self._current[0])[:0]
-        self.classifiers.fit(negatives_pool=latents, steps=r.classifier_steps)
+        images = pool.get(keys.PIXELS) if pool.shape[0] else self._current[0][None, :0]
+        # every stored image (instruction, goal, negatives, pool) is encoded by the encoder
+        # just fine-tuned: latents are derived here, never kept
+        self.classifiers.fit(encode=self.model.encode, negatives_pool=images,
+                             steps=r.classifier_steps)
         c["retrains"] += 1
         return True
 

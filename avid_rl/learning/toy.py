@@ -86,8 +86,7 @@ class PointModel(nn.Module):
         self.register_buffer("fits", torch.tensor(0))
 
     def encode(self, pixels: torch.Tensor) -> torch.Tensor:
-        pixels = torch.as_tensor(pixels)
-        return pixels[..., 0].float().mean(dim=(-1, -2)).unsqueeze(-1) / 255.0
+        return point_latent(pixels)
 
     def transition(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return (latent + self.gain * action[..., :1]).clamp(0.0, 1.0)
@@ -106,14 +105,23 @@ class PointModel(nn.Module):
         self.fits += 1
 
 
+def point_latent(pixels: torch.Tensor) -> torch.Tensor:
+    """The toy's exact encoder: a PointWorld image -> its position ``[..., 1]``."""
+    pixels = torch.as_tensor(pixels)
+    return pixels[..., 0].float().mean(dim=(-1, -2)).unsqueeze(-1) / 255.0
+
+
 class KernelClassifiers(nn.Module):
     """C_i(z) = P_i / (P_i + N_i + λ·pool + b): kernel sums over labelled latents.
 
     ``P_i`` sums over stage ``i``'s positives (instruction latents + confirmed goal images),
     ``N_i`` over its labelled negatives, ``pool`` is the mean kernel over the retraining
     pool (all robot frames as weak negatives, as in the paper's initial training) and ``b``
-    a constant prior for "anything else is not this stage". ``fit``
-    stores the pool; the classifier is nonparametric, so ``steps`` has nothing to iterate.
+    a constant prior for "anything else is not this stage". Labels arrive as images and are
+    kept as images: ``fit(encode, ...)`` re-encodes them with the encoder it is given, as
+    AVID's classifiers do; between fits a new label is encoded with the last encoder seen
+    (the nonparametric classifier uses it at once). The classifier has no weights, so
+    ``steps`` has nothing to iterate.
     """
 
     def __init__(self, positives: dict[int, list[float]], bandwidth: float = 0.02,
@@ -125,10 +133,14 @@ class KernelClassifiers(nn.Module):
         self.tail = tail
         self.num_stages = max(positives)
         self.bandwidth, self.pool_weight, self.max_labels = bandwidth, pool_weight, max_labels
+        self.encode = point_latent
         for s in range(self.num_stages + 1):
             pos = torch.tensor(positives.get(s, []), dtype=torch.float32).reshape(-1, 1)
-            self.register_buffer(f"pos_{s}", pos)
+            self.register_buffer(f"instr_{s}", pos)  # the stage's instruction latents
+            self.register_buffer(f"pos_{s}", pos.clone())
             self.register_buffer(f"neg_{s}", torch.zeros(0, 1))
+            self.register_buffer(f"pos_images_{s}", torch.zeros(0, dtype=torch.uint8))
+            self.register_buffer(f"neg_images_{s}", torch.zeros(0, dtype=torch.uint8))
         self.register_buffer("pool", torch.zeros(0, 1))
 
     def _kernel(self, z: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
@@ -147,22 +159,40 @@ class KernelClassifiers(nn.Module):
         pool = self._kernel(z, self.pool) / max(1, self.pool.shape[0])
         return p / (p + n + self.pool_weight * pool + self.background)
 
-    def _add(self, name: str, latents: torch.Tensor) -> None:
-        cur = getattr(self, name)
-        setattr(self, name, torch.cat([cur, latents.reshape(-1, cur.shape[-1])[:, :1].float()])
-                [-self.max_labels:])
+    def _latents(self, images: torch.Tensor) -> torch.Tensor:
+        if images.numel() == 0:
+            return torch.zeros(0, 1)
+        with torch.no_grad():
+            return self.encode(images).reshape(images.shape[0], -1)[:, :1].float()
 
-    def add_positives(self, stage: int, latents: torch.Tensor) -> None:
-        self._add(f"pos_{stage}", latents)
+    def _refresh(self, stage: int) -> None:
+        instr = getattr(self, f"instr_{stage}")
+        setattr(self, f"pos_{stage}",
+                torch.cat([instr, self._latents(getattr(self, f"pos_images_{stage}"))]))
+        setattr(self, f"neg_{stage}", self._latents(getattr(self, f"neg_images_{stage}")))
 
-    def add_negatives(self, stage: int, latents: torch.Tensor) -> None:
-        self._add(f"neg_{stage}", latents)
+    def _add(self, name: str, stage: int, images: torch.Tensor) -> None:
+        images = torch.as_tensor(images).to(torch.uint8)
+        cur = getattr(self, f"{name}_images_{stage}")
+        if cur.numel() == 0:
+            cur = images[:0]
+        setattr(self, f"{name}_images_{stage}", torch.cat([cur, images])[-self.max_labels:])
+        self._refresh(stage)
 
-    def fit(self, negatives_pool: torch.Tensor, steps: int) -> None:
-        pool = negatives_pool.reshape(-1, negatives_pool.shape[-1])[:, :1].float()
+    def add_positives(self, stage: int, images: torch.Tensor) -> None:
+        self._add("pos", stage, images)
+
+    def add_negatives(self, stage: int, images: torch.Tensor) -> None:
+        self._add("neg", stage, images)
+
+    def fit(self, encode, negatives_pool: torch.Tensor, steps: int) -> None:
+        self.encode = encode
+        pool = self._latents(torch.as_tensor(negatives_pool))
         if pool.shape[0] > self.max_pool:  # evenly thinned: keeps planning cheap
             pool = pool[torch.linspace(0, pool.shape[0] - 1, self.max_pool).long()]
         self.pool = pool.clone()
+        for s in range(self.num_stages + 1):
+            self._refresh(s)
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> Any:
         for name, value in state.items():  # label buffers change length as labels arrive

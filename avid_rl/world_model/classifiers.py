@@ -1,26 +1,51 @@
 """Per-stage success classifiers C_0..C_S on world-model latents (AVID §III-C).
 
-C_i's positives are the encoded instruction images of stage i (plus goal images the
-robot reached and a person confirmed); its negatives are "all other robot images": the
-background pool (``set_background``), the other stages' positives, and explicit negatives
-added online (the robot's false successes and EXPLORE frames). Stage 0 is the initial
-state, whose "instruction images" are the demos' first frames. The loss is class-balanced
-(every minibatch draws half positives, half negatives), so 10 positives against thousands
-of negatives still train. ``log_prob`` is the planner's reward.
+C_i's positives are the instruction images of stage i (plus goal images the robot reached
+and a person confirmed); its negatives are "all other robot images": the background pool
+(``set_background``), the other stages' positives, and explicit negatives added online (the
+robot's false successes and EXPLORE frames). Stage 0 is the initial state, whose
+"instruction images" are the demos' first frames. The loss is class-balanced (every
+minibatch draws half positives, half negatives), so 10 positives against thousands of
+negatives still train. ``log_prob`` is the planner's reward.
+
+The training sets are *images* (uint8 pixels), never latents: the world model is fine-tuned
+online, and a latent stored under an old encoder would teach C_i to tell old-encoder
+latents from new ones. :meth:`StageClassifiers.fit` encodes every stored image with the
+encoder it is given, i.e. the current one, each time it runs.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+Encoder = Callable[[torch.Tensor], torch.Tensor]
+"""uint8 pixels ``[B, H, W, 3]`` -> latents ``[B, D]`` (the current encoder's mean)."""
+
+
+def encode_in_batches(encode: Encoder | None, images: torch.Tensor,
+                      batch: int = 256) -> torch.Tensor:
+    """``encode`` over ``images`` in batches, no grad; ``None`` means they are features."""
+    if encode is None:
+        return images.float()
+    if images.shape[0] == 0:
+        return torch.zeros(0, 0)
+    with torch.no_grad():
+        return torch.cat([encode(part).float() for part in images.split(batch)])
+
 
 class StageClassifiers(nn.Module):
-    """S+1 binary classifiers (small MLPs; ``hidden=()`` gives logistic heads) on latents."""
+    """S+1 binary classifiers (small MLPs; ``hidden=()`` gives logistic heads) on latents.
+
+    ``add_positives`` / ``add_negatives`` / ``set_background`` take images (any fixed
+    per-item shape, normally uint8 ``[N, H, W, 3]``); ``fit(encode)`` turns them into latents
+    with the encoder of the moment. Passing ``encode=None`` treats the stored items as
+    features already (latents of an encoder that never changes, synthetic tests).
+    """
 
     def __init__(self, num_stages: int, latent_dim: int, hidden: Sequence[int] = (64,),
                  lr: float = 1e-3, weight_decay: float = 1e-4, batch_size: int = 256,
@@ -40,10 +65,9 @@ class StageClassifiers(nn.Module):
         # latent scale is arbitrary (early in training the KL keeps it tiny)
         self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
         self.register_buffer("input_scale", torch.ones(num_stages + 1, latent_dim))
-        empty = torch.zeros(0, latent_dim)
-        self.positives: list[torch.Tensor] = [empty.clone() for _ in range(num_stages + 1)]
-        self.negatives: list[torch.Tensor] = [empty.clone() for _ in range(num_stages + 1)]
-        self.background = empty.clone()
+        self.positives: list[torch.Tensor | None] = [None] * (num_stages + 1)
+        self.negatives: list[torch.Tensor | None] = [None] * (num_stages + 1)
+        self.background: torch.Tensor | None = None
 
     def _head(self, hidden: list[int]) -> nn.Sequential:
         layers: list[nn.Module] = []
@@ -55,35 +79,64 @@ class StageClassifiers(nn.Module):
         return nn.Sequential(*layers)
 
     # -------------------------------------------------------------------------- data
-    def _check(self, stage: int, latents: torch.Tensor | None = None) -> None:
+    def _check(self, stage: int) -> None:
         if not 0 <= int(stage) <= self.num_stages:
             raise ValueError(f"stage must be in 0..{self.num_stages}, got {stage}")
-        if latents is not None and (latents.ndim != 2 or latents.shape[1] != self.latent_dim):
-            raise ValueError(f"latents must be [N, {self.latent_dim}], got {tuple(latents.shape)}")
 
-    def add_positives(self, stage: int, latents: torch.Tensor) -> None:
-        """Append positive examples (encoded instruction / confirmed goal images) for C_stage."""
-        self._check(stage, latents)
-        self.positives[stage] = torch.cat([self.positives[stage], latents.detach().cpu().float()])
+    def _item_shape(self) -> tuple[int, ...] | None:
+        for t in (self.background, *self.positives, *self.negatives):
+            if t is not None:
+                return tuple(t.shape[1:])
+        return None
 
-    def add_negatives(self, stage: int, latents: torch.Tensor) -> None:
-        """Append explicit negatives for C_stage (false successes, EXPLORE frames)."""
-        self._check(stage, latents)
-        self.negatives[stage] = torch.cat([self.negatives[stage], latents.detach().cpu().float()])
+    def _checked(self, images: torch.Tensor, what: str) -> torch.Tensor:
+        images = torch.as_tensor(images).detach().cpu()
+        if images.ndim < 2:
+            raise ValueError(f"{what} must be a batch [N, ...] of images, got shape "
+                             f"{tuple(images.shape)}")
+        shape = self._item_shape()
+        if shape is not None and tuple(images.shape[1:]) != shape:
+            raise ValueError(f"{what} have item shape {tuple(images.shape[1:])} but the stored "
+                             f"training images are {shape}")
+        return images.clone()
 
-    def set_background(self, latents: torch.Tensor) -> None:
-        """Replace the pool of "all other robot images" (negatives for every stage)."""
-        if latents.ndim != 2 or latents.shape[1] != self.latent_dim:
-            raise ValueError(f"latents must be [N, {self.latent_dim}], got {tuple(latents.shape)}")
-        self.background = latents.detach().cpu().float().clone()
+    @staticmethod
+    def _cat(stored: torch.Tensor | None, new: torch.Tensor) -> torch.Tensor:
+        return new if stored is None else torch.cat([stored, new.to(stored.dtype)])
 
-    def training_set(self, stage: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(positives, negatives) C_stage trains on."""
+    def add_positives(self, stage: int, images: torch.Tensor) -> None:
+        """Append positive images (instruction / confirmed goal images) for C_stage."""
         self._check(stage)
-        negs = [self.background, self.negatives[stage]]
+        self.positives[stage] = self._cat(self.positives[stage],
+                                          self._checked(images, "positives"))
+
+    def add_negatives(self, stage: int, images: torch.Tensor) -> None:
+        """Append explicit negative images for C_stage (false successes, EXPLORE frames)."""
+        self._check(stage)
+        self.negatives[stage] = self._cat(self.negatives[stage],
+                                          self._checked(images, "negatives"))
+
+    def set_background(self, images: torch.Tensor) -> None:
+        """Replace the pool of "all other robot images" (negatives for every stage)."""
+        self.background = self._checked(images, "background images")
+
+    def num_examples(self, stage: int) -> tuple[int, int]:
+        """(positives, negatives) counts of C_stage's training set."""
+        pos, neg = self.training_images(stage)
+        return len(pos), len(neg)
+
+    def training_images(self, stage: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(positive images, negative images) C_stage trains on."""
+        self._check(stage)
+        shape = self._item_shape() or (self.latent_dim,)
+        empty = torch.zeros((0, *shape), dtype=torch.uint8)
+        negs = [t for t in (self.background, self.negatives[stage]) if t is not None]
         if self.other_positives_as_negatives:
-            negs += [p for j, p in enumerate(self.positives) if j != stage]
-        return self.positives[stage], torch.cat(negs)
+            negs += [p for j, p in enumerate(self.positives) if j != stage and p is not None]
+        pos = self.positives[stage] if self.positives[stage] is not None else empty
+        dtype = pos.dtype if len(pos) else (negs[0].dtype if negs else empty.dtype)
+        neg = torch.cat([n.to(dtype) for n in negs]) if negs else empty.to(dtype)
+        return pos.to(dtype), neg
 
     # ------------------------------------------------------------------------- model
     def logits(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
@@ -100,61 +153,88 @@ class StageClassifiers(nn.Module):
         """log C_stage(latent) (numerically stable), shape ``[...]``: the planner's reward."""
         return F.logsigmoid(self.logits(latent, stage))
 
-    def fit(self, steps: int | None = None, negatives_pool: torch.Tensor | None = None,
+    def fit(self, encode: Encoder | None = None, steps: int | None = None,
+            negatives_pool: torch.Tensor | None = None,
             stages: Sequence[int] | None = None) -> dict[int, float]:
-        """Retrain C_0..C_S (or ``stages``) with the class-balanced loss; returns final losses.
+        """Retrain C_0..C_S (or ``stages``) on the stored images encoded by ``encode`` now.
 
         A classifier with no positives or no negatives is left untouched (and reported as
-        ``nan``). ``negatives_pool`` is a shortcut for ``set_background`` first.
+        ``nan``). ``negatives_pool`` (images) is a shortcut for ``set_background`` first.
         """
         if negatives_pool is not None:
             self.set_background(negatives_pool)
         steps = self.default_steps if steps is None else int(steps)
         losses: dict[int, float] = {}
         device = next(self.parameters()).device
+        cache: dict[int, torch.Tensor] = {}  # each stored tensor encoded once per fit
+
+        def latents(images: torch.Tensor | None) -> list[torch.Tensor]:
+            if images is None or len(images) == 0:
+                return []
+            if id(images) not in cache:
+                z = encode_in_batches(encode, images)
+                if z.ndim != 2 or z.shape[1] != self.latent_dim:
+                    raise ValueError(f"encode must give latents [N, {self.latent_dim}], got "
+                                     f"{tuple(z.shape)}")
+                cache[id(images)] = z
+            return [cache[id(images)]]
+
         for stage in (range(self.num_stages + 1) if stages is None else stages):
-            pos, neg = self.training_set(stage)
-            if len(pos) == 0 or len(neg) == 0:
+            self._check(stage)
+            pos = latents(self.positives[stage])
+            neg = [*latents(self.background), *latents(self.negatives[stage])]
+            if self.other_positives_as_negatives:
+                for j, p in enumerate(self.positives):
+                    if j != stage:
+                        neg += latents(p)
+            if not pos or not neg:
                 losses[int(stage)] = float("nan")
                 continue
-            pos, neg = pos.to(device), neg.to(device)
-            both = torch.cat([pos, neg])
-            self.input_loc[stage] = both.mean(0)
-            self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
-            head = self.heads[stage]
-            opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-            half = max(1, self.batch_size // 2)
-            loss = torch.zeros(())
-            for _ in range(steps):
-                ip = torch.randint(len(pos), (half,), generator=self.generator)
-                ineg = torch.randint(len(neg), (half,), generator=self.generator)
-                x = torch.cat([pos[ip.to(device)], neg[ineg.to(device)]])
-                if self.noise_std > 0:
-                    x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
-                y = torch.cat([torch.ones(half), torch.zeros(half)]).to(x)
-                loss = F.binary_cross_entropy_with_logits(self.logits(x, stage), y)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-            losses[int(stage)] = float(loss.detach())
+            pos, neg = pos[0].to(device), torch.cat(neg).to(device)
+            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps)
         return losses
+
+    def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int) -> float:
+        both = torch.cat([pos, neg])
+        self.input_loc[stage] = both.mean(0)
+        self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
+        head = self.heads[stage]
+        opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        half = max(1, self.batch_size // 2)
+        loss = torch.zeros(())
+        for _ in range(steps):
+            ip = torch.randint(len(pos), (half,), generator=self.generator)
+            ineg = torch.randint(len(neg), (half,), generator=self.generator)
+            x = torch.cat([pos[ip.to(pos.device)], neg[ineg.to(neg.device)]])
+            if self.noise_std > 0:
+                x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
+            y = torch.cat([torch.ones(half), torch.zeros(half)]).to(x)
+            loss = F.binary_cross_entropy_with_logits(self.logits(x, stage), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        return float(loss.detach())
 
     # ------------------------------------------------------------------- checkpoint
     def get_extra_state(self) -> dict[str, Any]:
-        # the sampler's RNG too, so a resumed run refits exactly as an uninterrupted one
-        state: dict[str, Any] = {"background": self.background,
-                                 "generator": self.generator.get_state()}
+        # the training images and the sampler's RNG, so a resumed run refits exactly as an
+        # uninterrupted one (and with whatever encoder it has by then)
+        state: dict[str, Any] = {"generator": self.generator.get_state()}
+        if self.background is not None:
+            state["background"] = self.background
         for i in range(self.num_stages + 1):
-            state[f"positives_{i}"] = self.positives[i]
-            state[f"negatives_{i}"] = self.negatives[i]
+            if self.positives[i] is not None:
+                state[f"positives_{i}"] = self.positives[i]
+            if self.negatives[i] is not None:
+                state[f"negatives_{i}"] = self.negatives[i]
         return state
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
-        self.background = state["background"]
         if "generator" in state:
             self.generator.set_state(state["generator"])
-        self.positives = [state[f"positives_{i}"] for i in range(self.num_stages + 1)]
-        self.negatives = [state[f"negatives_{i}"] for i in range(self.num_stages + 1)]
+        self.background = state.get("background")
+        self.positives = [state.get(f"positives_{i}") for i in range(self.num_stages + 1)]
+        self.negatives = [state.get(f"negatives_{i}") for i in range(self.num_stages + 1)]
 
 
 @torch.no_grad()
