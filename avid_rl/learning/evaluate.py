@@ -22,7 +22,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -97,12 +97,55 @@ class EvalResult:
                            for t in self.trials]}
 
 
-def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
-              cfg: AlgorithmConfig, seed: int, trial: int = 0, record: bool = False
-              ) -> TrialResult:
+@runtime_checkable
+class StagePolicy(Protocol):
+    """What the evaluation's stage machine needs: a success score and an action, per stage.
+
+    AVID's is :class:`LatentStagePolicy` (encoder + classifiers + latent planner); the
+    diagnostic ladder plugs in others (a planner in the true simulator scored by the
+    predicates, privileged classifiers) so that every rung is scored by the same machine.
+    """
+
+    def reset(self) -> None:
+        """A new MPC segment starts (forget warm starts)."""
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        """Success score of ``stage`` on the current frame, in [0, 1] (thresholded at α)."""
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        """The action float32 [A] in [-1, 1] to take now towards ``stage``."""
+
+
+class LatentStagePolicy:
+    """AVID's policy: encode the frame, score with C_stage, plan with ``log C_stage``."""
+
+    def __init__(self, model: Model, classifiers: Classifiers, planner: Planner,
+                 action_dim: int) -> None:
+        self.model, self.classifiers, self.planner = model, classifiers, planner
+        self.action_dim = int(action_dim)
+        self._last: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def _latent(self, pixels: torch.Tensor) -> torch.Tensor:
+        if self._last is None or self._last[0] is not pixels:  # one encoding per frame
+            self._last = (pixels, encode_one(self.model, pixels))
+        return self._last[1]
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        return classifier_prob(self.classifiers, self._latent(pixels), stage)
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        return plan_action(self.planner, self.classifiers, self._latent(pixels), stage,
+                           self.action_dim)
+
+
+def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int,
+                     trial: int = 0, record: bool = False) -> TrialResult:
     """One feedback-free trial with the forward/reset behaviour; scored on ground truth."""
     t0 = time.monotonic()
-    S, A = int(env.num_stages), int(env.action_dim)
+    S = int(env.num_stages)
     max_tries = cfg.eval.max_tries or cfg.K
     reset_steps = cfg.reset_steps if cfg.reset_steps is not None else cfg.attempt_steps
     pixels, state = env.reset(seed=seed)
@@ -112,13 +155,12 @@ def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner
 
     def mpc(goal: int, n: int) -> bool:
         nonlocal steps
-        planner.reset()
+        policy.reset()
         for _ in range(n):
-            latent = encode_one(model, current[0])
-            if cfg.stop_on_threshold and classifier_prob(classifiers, latent, goal) > cfg.alpha:
+            if cfg.stop_on_threshold and policy.prob(current[0], current[1], goal) > cfg.alpha:
                 return True
-            action = plan_action(planner, classifiers, latent, goal, A)
-            pix, st = env.step(action)
+            action = torch.as_tensor(policy.act(current[0], current[1], goal))
+            pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0))
             current[0], current[1] = torch.as_tensor(pix), st
             steps += 1
             if record:
@@ -136,7 +178,7 @@ def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner
             if not mpc(stage, cfg.attempt_steps):
                 unrecoverable = True
                 break
-            prob = classifier_prob(classifiers, encode_one(model, current[0]), stage)
+            prob = policy.prob(current[0], current[1], stage)
             if prob > cfg.alpha or used == max_tries:
                 break
             if not mpc(stage - 1, reset_steps):
@@ -158,16 +200,36 @@ def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner
                        wall_s=time.monotonic() - t0, frames=frames)
 
 
+def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
+              cfg: AlgorithmConfig, seed: int, trial: int = 0, record: bool = False
+              ) -> TrialResult:
+    """One feedback-free trial of AVID's latent policy (see :func:`run_policy_trial`)."""
+    policy = LatentStagePolicy(model, classifiers, planner, int(env.action_dim))
+    return run_policy_trial(env, policy, cfg, seed, trial=trial, record=record)
+
+
 def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
              cfg: AlgorithmConfig, out_dir: str | os.PathLike,
              training: dict[str, Any] | None = None, run_dir: str | os.PathLike | None = None,
              image_scale: int = 4, task: str = "task") -> EvalResult:
-    """Run ``cfg.eval.trials`` trials on seeds ``cfg.eval.seed + i``; write the results.
+    """Run ``cfg.eval.trials`` trials of AVID's latent policy; write the results.
 
     ``training`` is the trainer's :meth:`summary` (key presses, images, interventions);
     ``run_dir`` the training run folder, whose query log gives the Fig. 5 plot (and is
     copied as ``queries.csv``); ``task`` names the table's columns.
     """
+    policy = LatentStagePolicy(model, classifiers, planner, int(env.action_dim))
+    return evaluate_policy(env, policy, cfg, out_dir, training=training, run_dir=run_dir,
+                           image_scale=image_scale, task=task, desc="AVID evaluation")
+
+
+def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
+                    out_dir: str | os.PathLike, training: dict[str, Any] | None = None,
+                    run_dir: str | os.PathLike | None = None, image_scale: int = 4,
+                    task: str = "task", desc: str = "evaluation") -> EvalResult:
+    """Run ``cfg.eval.trials`` trials of any :class:`StagePolicy` on seeds
+    ``cfg.eval.seed + i`` under the one protocol; write trials.csv, table.md, eval.json,
+    videos (and the feedback plot when ``run_dir`` has a query log)."""
     ev = cfg.eval
     if ev.trials < 1:
         raise ValueError(f"eval.trials must be >= 1, got {ev.trials}")
@@ -176,10 +238,9 @@ def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
     t0 = time.monotonic()
     S = int(env.num_stages)
     trials = []
-    for i in tqdm(range(ev.trials), desc="AVID evaluation", disable=not cfg.progress,
-                  leave=False):
-        trials.append(run_trial(env, model, classifiers, planner, cfg, seed=ev.seed + i,
-                                trial=i, record=i < ev.videos))
+    for i in tqdm(range(ev.trials), desc=desc, disable=not cfg.progress, leave=False):
+        trials.append(run_policy_trial(env, policy, cfg, seed=ev.seed + i, trial=i,
+                                       record=i < ev.videos))
     successes = [sum(t.stages_passed >= s for t in trials) for s in range(1, S + 1)]
     result = EvalResult(num_stages=S, trials=trials, successes=successes,
                         rates=[k / len(trials) for k in successes],
