@@ -412,11 +412,12 @@ class StageWiseTrainer:
         attempt_index = c["total_attempts"]
         reverse, pass_index = self.reverse, c["pass"]
         c["total_attempts"] += 1
-        prob = float("nan")
+        prob = highest = float("nan")
         try:
-            self._mpc(goal, cfg.attempt_steps)
+            highest = self._mpc(goal, cfg.attempt_steps)
             c["attempts"] += 1
             prob = self._prob_current(goal)
+            highest = max(highest, prob)
             if prob > cfg.alpha:
                 success = self._query(goal, attempt_index, prob, "attempt")
                 if success:
@@ -447,7 +448,7 @@ class StageWiseTrainer:
                     c["pass_clean"] = 0
                 self._retrain(force=True)
                 c["attempts"] = 0
-        self._log_attempt(attempt_index, pass_index, goal, reverse, outcome, prob)
+        self._log_attempt(attempt_index, pass_index, goal, reverse, outcome, prob, highest)
         return outcome
 
     def _reset_steps(self) -> int:
@@ -490,16 +491,21 @@ class StageWiseTrainer:
     def _prob_current(self, stage: int) -> float:
         return classifier_prob(self.classifiers, encode_one(self.model, self._current[0]), stage)
 
-    def _mpc(self, goal: int, steps: int) -> None:
-        """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded."""
+    def _mpc(self, goal: int, steps: int) -> float:
+        """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded.
+
+        Returns the highest C_goal seen on the frames it planned from (a diagnostic)."""
         self.planner.reset()
+        highest = 0.0
         for _ in range(steps):
             latent = encode_one(self.model, self._current[0])
-            if self.cfg.stop_on_threshold and \
-                    classifier_prob(self.classifiers, latent, goal) > self.cfg.alpha:
-                return
+            prob = classifier_prob(self.classifiers, latent, goal)
+            highest = max(highest, prob)
+            if self.cfg.stop_on_threshold and prob > self.cfg.alpha:
+                return highest
             action = plan_action(self.planner, self.classifiers, latent, goal, self.action_dim)
             self._env_step(action, goal)
+        return highest
 
     def _explore(self, goal: int, attempt_index: int) -> None:
         """EXPLORE: random moves from the end state, querying the oracle several times."""
@@ -627,9 +633,9 @@ class StageWiseTrainer:
 
     # -- logs, summary -------------------------------------------------------------------------
     def _log_attempt(self, attempt_index: int, pass_index: int, goal: int, reverse: bool,
-                     outcome: str, prob: float) -> None:
+                     outcome: str, prob: float, max_prob: float) -> None:
         rec = {"attempt": attempt_index, "pass": pass_index, "stage": goal,
-               "reverse": reverse, "outcome": outcome, "prob": prob,
+               "reverse": reverse, "outcome": outcome, "prob": prob, "max_prob": max_prob,
                "images": self.counters["images"], "queries": self.oracle.num_queries}
         self._attempt_log.write(json.dumps(rec) + "\n")
         self._attempt_log.flush()
