@@ -440,8 +440,16 @@ def fidelity_job(cfg: DictConfig) -> dict[str, Any]:
     return {"csv": str(run_dir / "fidelity.csv"), "rows": rows}
 
 
+def diagnose_job(cfg: DictConfig) -> dict[str, Any]:
+    """``job=diagnose``: the diagnostic ladder (:mod:`avid_rl.diagnostics.ladder`)."""
+    from avid_rl.diagnostics.ladder import diagnose_job as run_ladder
+
+    return run_ladder(cfg)
+
+
 JOBS: dict[str, Callable[[DictConfig], Any]] = {
     "main": run_main,
+    "diagnose": diagnose_job,
     "collect": lambda cfg: collect_phase(cfg)[1],
     "ingest": ingest_job,
     "evaluate": evaluate_job,

@@ -15,7 +15,8 @@ defaults:
   - preset: quick
 
 seed: 0
-# main (the whole pipeline) | collect | ingest | evaluate | fidelity (avid_rl.pipeline.JOBS)
+# main (the whole pipeline) | collect | ingest | evaluate | fidelity | diagnose
+# (avid_rl.pipeline.JOBS)
 job: main
 run_dir: null  # null: Hydra's run folder (hydra.run.dir below)
 device: cpu
@@ -52,6 +53,13 @@ data:
 ingest: {videos: null, stages: null, out: null}
 # job=fidelity: held-out human demos scored against their paired robot renders
 fidelity: {episodes: 3}
+# job=diagnose: the diagnostic ladder (docs/diagnose.md); every rung is scored by AVID's
+# evaluation protocol on the same seeds, with `trials` trials
+diagnose:
+  rungs: [sim_planning, privileged_reward, oracle_translation, avid]
+  trials: 20
+  videos: 2
+  from_run: null  # a finished main-job run folder: rung 4 evaluates it instead of training
 
 hydra:
   run:

@@ -30,3 +30,4 @@ algorithm:
   retrain: {model_steps: 3, classifier_steps: 10, pool_size: 64}
   budget: {images: 40, passes: 1}
   eval: {trials: 2, videos: 1, max_tries: 1}
+diagnose: {trials: 2, videos: 1}

@@ -1,0 +1,449 @@
+"""``avid-rl job=diagnose``: the diagnostic ladder that says which component fails.
+
+Four rungs, each scored by the one evaluation stage machine
+(:func:`avid_rl.learning.evaluate.evaluate_policy`: per-stage cumulative success, strict
+predicates, the same forward/reset tries, the same trial seeds, 95 % Wilson intervals):
+
+1. ``sim_planning`` — CEM over copies of the true physics state with a privileged shaped
+   reward, the predicates as the "classifier" (:mod:`avid_rl.diagnostics.sim_cem`): can the
+   RL loop's planner settings solve a stage by planning at all?
+2. ``privileged_reward`` — the trained world model and the configured latent planner, with
+   stage classifiers trained on the simulator's stage labels of all robot frames: the reward
+   is as good as a latent classifier can be. Diagnostic only; never one of AVID's rows.
+3. ``oracle_translation`` — all of AVID (Algorithm 1 with the sim oracle, then evaluation)
+   with ``translator=oracle`` (perfect translation).
+4. ``avid`` — AVID with the configured translator.
+
+The rung at which success drops names the component to fix; each rung also reports what
+explains it (world-model prediction error, classifier precision/recall on held-out
+episodes, the highest classifier score per attempt, key presses, retrainings). Outputs in
+the run folder: ``ladder.md``, ``ladder.csv``, ``ladder.json``, ``ladder.png`` and one folder
+per rung.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from avid_rl import keys
+from avid_rl.learning.evaluate import EvalResult, LatentStagePolicy, evaluate_policy
+
+log = logging.getLogger("avid_rl")
+
+RUNGS = ("sim_planning", "privileged_reward", "oracle_translation", "avid")
+TITLES = {
+    "sim_planning": "1. planning in the true simulator (privileged reward)",
+    "privileged_reward": "2. learned model, privileged classifiers",
+    "oracle_translation": "3. AVID, perfect translation (translator=oracle)",
+    "avid": "4. AVID",
+}
+HELD_OUT_EVERY = 5  # privileged classifiers: every 5th episode of each dataset is held out
+
+
+# --------------------------------------------------------------------------- validation
+def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
+    """The rungs to run and the AVID run to reuse, validated before anything is written."""
+    d = cfg.diagnose
+    rungs = list(d.rungs)
+    unknown = [r for r in rungs if r not in RUNGS]
+    if unknown or not rungs:
+        raise ValueError(f"diagnose.rungs: unknown rung(s) {unknown or rungs!r}; choose from "
+                         f"{list(RUNGS)}")
+    if int(d.trials) < 1:
+        raise ValueError(f"diagnose.trials must be >= 1, got {d.trials}")
+    from_run = Path(d.from_run) if d.get("from_run") else None
+    if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
+        raise FileNotFoundError(
+            f"diagnose.from_run={str(from_run)!r} has no trained components (no "
+            f"train/checkpoint.pt): point it at a finished main-job run folder or drop it")
+    return rungs, from_run
+
+
+def _ladder_algorithm(cfg: DictConfig) -> Any:
+    """AVID's Algorithm 1 config with the ladder's trial count (the same seeds)."""
+    from avid_rl.agent import algorithm_cfg
+
+    algo = algorithm_cfg(cfg)
+    algo.eval.trials = int(cfg.diagnose.trials)
+    algo.eval.videos = int(cfg.diagnose.videos)
+    return algo
+
+
+def _eval_env(cfg: DictConfig) -> Any:
+    """The robot env AVID's evaluation uses (same seed), behind the stage machine's Env."""
+    from avid_rl.agent import SimRobot
+    from avid_rl.envs.avid_env import make_env
+
+    return SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+
+
+# ------------------------------------------------------------------------ labelled frames
+def stage_labels(frames: Any) -> torch.Tensor:
+    """bool ``[N, S+1]``: column 0 "no predicate holds" (stage 0), column s stage s's."""
+    predicates = frames.get(keys.STATE).get("predicates").bool()
+    return torch.cat([~predicates.any(-1, keepdim=True), predicates], -1)
+
+
+def _robot_frames(data: dict[str, Any]) -> list[Any]:
+    from avid_rl.data.storage import FrameDataset
+
+    return [FrameDataset.load(data[name]["path"]).frames.to_tensordict()
+            for name in ("robot_random", "robot_demos")]
+
+
+def split_by_episode(frames: Any, every: int = HELD_OUT_EVERY) -> tuple[Any, Any]:
+    """(train, held out): every ``every``-th episode held out whole, never single frames."""
+    held = (frames.get(keys.EPISODE) % every) == every - 1
+    return frames[~held], frames[held]
+
+
+def precision_recall_table(prob_fn: Callable[[torch.Tensor, int], torch.Tensor],
+                           latents: torch.Tensor, labels: torch.Tensor,
+                           threshold: float) -> list[dict[str, float]]:
+    """Precision / recall of C_1..C_S at ``threshold`` against the simulator's labels."""
+    rows = []
+    for s in range(1, labels.shape[1]):
+        with torch.no_grad():
+            pred = prob_fn(latents, s) > threshold
+        truth = labels[:, s]
+        tp, fp = int((pred & truth).sum()), int((pred & ~truth).sum())
+        fn = int((~pred & truth).sum())
+        rows.append({"stage": s, "positives": int(truth.sum()), "predicted": int(pred.sum()),
+                     "precision": tp / (tp + fp) if tp + fp else float("nan"),
+                     "recall": tp / (tp + fn) if tp + fn else float("nan")})
+    return rows
+
+
+def _pr_text(rows: list[dict[str, float]]) -> str:
+    def f(x: float) -> str:
+        return "–" if math.isnan(x) else f"{x:.2f}"
+
+    return "; ".join(f"C{r['stage']} P {f(r['precision'])} R {f(r['recall'])} "
+                     f"(n+={r['positives']})" for r in rows)
+
+
+# ------------------------------------------------------------------------------- rungs
+class SimPlanningPolicy:
+    """Rung 1's :class:`~avid_rl.learning.evaluate.StagePolicy`: SimCEM + the predicates."""
+
+    def __init__(self, env: Any, planner: Any) -> None:
+        self.env, self.planner = env, planner
+        self.plan_s: list[float] = []
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        from avid_rl.diagnostics.sim_cem import predicate_prob
+
+        return predicate_prob(self.env.env, stage)
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        t0 = time.perf_counter()
+        action = self.planner.act(self.env.env, stage)
+        self.plan_s.append(time.perf_counter() - t0)
+        return action
+
+
+def rung_sim_planning(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
+    from avid_rl.diagnostics.sim_cem import SimCEM
+
+    p = cfg.planner
+    planner = SimCEM(horizon=int(p.horizon), num_candidates=int(p.num_candidates),
+                     num_elites=int(p.num_elites), iterations=int(p.iterations),
+                     init_std=float(p.get("init_std", 1.0)),
+                     min_std=float(p.get("min_std", 0.05)),
+                     warm_start=bool(p.get("warm_start", True)),
+                     reward_on=str(p.get("reward_on", "all")),
+                     action_repeat=int(p.get("action_repeat", 1)), seed=int(cfg.seed))
+    env = _eval_env(cfg)
+    policy = SimPlanningPolicy(env, planner)
+    try:
+        result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out,
+                                 task=cfg.task.name, desc="ladder: sim planning")
+    finally:
+        planner.close()
+    plan_s = float(np.mean(policy.plan_s)) if policy.plan_s else float("nan")
+    return result, {"plan_s": plan_s, "plans": len(policy.plan_s),
+                    "text": f"CEM in the true physics, {len(policy.plan_s)} plans at "
+                            f"{plan_s:.3f} s each"}
+
+
+def world_model_error(model: torch.nn.Module, held: Any, horizon: int) -> dict[str, float]:
+    """Open-loop latent prediction error relative to the latent variance at k = 1, 3, H."""
+    from avid_rl.data.storage import FrameDataset
+    from avid_rl.world_model.evaluate import evaluate_world_model
+
+    held_ds = FrameDataset(held)
+    k = min(int(horizon), int(held.get(keys.STEP).max()))
+    ev = evaluate_world_model(model, held_ds, k=k)
+    with torch.no_grad():
+        model.eval()
+        latents = torch.cat([model.encode(p)[0] for p in held.get(keys.PIXELS).split(256)])
+    variance = float(latents.var(0).mean())
+    out = {"latent_variance": variance, "k": k}
+    for j in sorted({1, min(3, k), k}):
+        out[f"rel_err_{j}"] = float(ev[f"pred_latent_mse_{j}"]) / max(variance, 1e-12)
+    return out
+
+
+def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> Any:
+    """C_0..C_S trained on the simulator's stage labels of robot frames (diagnostic only)."""
+    from avid_rl.agent import build_classifiers
+
+    clf = build_classifiers(cfg)
+    clf.other_positives_as_negatives = False  # the labels say exactly what is negative
+    labels = stage_labels(frames)
+    pixels = frames.get(keys.PIXELS)
+    g = torch.Generator().manual_seed(int(cfg.seed))
+    for s in range(labels.shape[1]):
+        pos, neg = labels[:, s].nonzero().squeeze(-1), (~labels[:, s]).nonzero().squeeze(-1)
+        if len(neg) > 4000:  # plenty of negatives: keep memory flat
+            neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
+        if len(pos):
+            clf.add_positives(s, pixels[pos])
+        if len(neg):
+            clf.add_negatives(s, pixels[neg])
+    clf.fit(encode=encode, steps=int(cfg.classifier.train.steps))
+    return clf
+
+
+def _world_model(cfg: DictConfig) -> tuple[dict[str, Any], Any]:
+    from avid_rl.pipeline import collect_phase, human_demos_of, world_model_phase
+    from avid_rl.world_model.train import load_world_model
+
+    _, data = collect_phase(cfg)
+    data = human_demos_of(cfg, data)
+    return data, load_world_model(world_model_phase(cfg, data)["model"])
+
+
+def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
+    from avid_rl.agent import LatentModel, build_planner, plain
+
+    data, world_model = _world_model(cfg)
+    model = LatentModel(world_model, plain(cfg.world_model.train), out / "unused")
+    splits = [split_by_episode(f) for f in _robot_frames(data)]
+    train = torch.cat([t for t, _ in splits])
+    held = [h for _, h in splits if h.shape[0]]
+    clf = privileged_classifiers(cfg, train, model.encode)
+    held_all = torch.cat(held)
+    held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
+    alpha = float(cfg.algorithm.alpha)
+    pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
+    wm_err = world_model_error(world_model, held[0], int(cfg.planner.horizon))
+    env = _eval_env(cfg)
+    policy = LatentStagePolicy(model, clf, build_planner(cfg, world_model), env.action_dim)
+    result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out, task=cfg.task.name,
+                             desc="ladder: privileged reward")
+    errs = ", ".join(f"k={k.split('_')[-1]} {v:.2f}" for k, v in wm_err.items()
+                     if k.startswith("rel_err"))
+    return result, {"world_model": wm_err, "held_out_pr": pr,
+                    "text": f"open-loop latent error / latent variance: {errs}; held-out "
+                            f"episodes at α={alpha}: {_pr_text(pr)}"}
+
+
+def _attempt_stats(path: Path, alpha: float) -> dict[str, Any]:
+    if not path.is_file():
+        return {"attempts": 0}
+    recs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    highest = [r.get("max_prob", r.get("prob")) for r in recs]
+    highest = [h for h in highest if h is not None and not math.isnan(h)]
+    outcomes: dict[str, int] = {}
+    for r in recs:
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    return {"attempts": len(recs), "outcomes": outcomes,
+            "max_prob_median": float(np.median(highest)) if highest else float("nan"),
+            "max_prob_above_alpha": (sum(h > alpha for h in highest) / len(highest)
+                                     if highest else float("nan"))}
+
+
+def _rung_cfg(cfg: DictConfig, out: Path, translator: str | None) -> DictConfig:
+    """The main job's config for a rung: its own run folder, the ladder's trials."""
+    from avid_rl.cli import config_dir
+
+    rung = cfg.copy()
+    with open_dict(rung):
+        rung.run_dir = str(out)
+        rung.job = "main"
+        rung.algorithm.eval.trials = int(cfg.diagnose.trials)
+        rung.algorithm.eval.videos = int(cfg.diagnose.videos)
+        if translator is not None and rung.translator.name != translator:
+            rung.translator = OmegaConf.load(Path(config_dir()) / "translator" /
+                                             f"{translator}.yaml")
+    return rung
+
+
+def _avid_explanation(cfg: DictConfig, run_dir: Path, result: EvalResult) -> dict[str, Any]:
+    """Classifier P/R on held-out real robot frames, highest score per attempt, key presses."""
+    from avid_rl.agent import LatentModel, build_classifiers, plain
+    from avid_rl.learning.stagewise import load_checkpoint
+
+    data, world_model = _world_model(cfg)
+    model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "unused")
+    classifiers = build_classifiers(cfg)
+    ck = load_checkpoint(run_dir / "train")
+    model.load_state_dict(ck["model"])
+    classifiers.load_state_dict(ck["classifiers"])
+    held = torch.cat([split_by_episode(f)[1] for f in _robot_frames(data)])
+    latents = torch.cat([model.encode(p) for p in held.get(keys.PIXELS).split(256)])
+    alpha = float(cfg.algorithm.alpha)
+    pr = precision_recall_table(classifiers.prob, latents, stage_labels(held), alpha)
+    attempts = _attempt_stats(run_dir / "train" / "attempts.jsonl", alpha)
+    t = result.training
+    presses = {"success": int(t.get("queries_success", 0)),
+               "failure": int(t.get("queries_failure", 0))}
+    text = (f"held-out robot frames at α={alpha}: {_pr_text(pr)}; {attempts['attempts']} "
+            f"attempts, highest C per attempt median {attempts.get('max_prob_median', 0):.2f}, "
+            f"above α in {attempts.get('max_prob_above_alpha', 0):.0%}; key presses "
+            f"{presses['success']} yes / {presses['failure']} no; "
+            f"{int(t.get('retrains', 0))} retrainings")
+    return {"held_out_pr": pr, "attempts": attempts, "key_presses": presses,
+            "retrains": int(t.get("retrains", 0)), "text": text}
+
+
+def rung_avid(cfg: DictConfig, out: Path, translator: str | None = None,
+              from_run: Path | None = None) -> tuple[EvalResult, dict[str, Any]]:
+    """Rungs 3 and 4: the main job (or the evaluation of ``from_run``'s trained AVID)."""
+    rung = _rung_cfg(cfg, out, translator)
+    if from_run is None:
+        from avid_rl.pipeline import run_avid
+
+        run_avid(rung)
+        run_dir = out
+    else:
+        run_dir = from_run
+    from avid_rl.agent import LatentModel, build_classifiers, build_planner, plain
+    from avid_rl.learning.evaluate import evaluate_checkpoint
+
+    if from_run is not None:  # evaluate the reused run under the ladder's trials
+        _, world_model = _world_model(rung)
+        model = LatentModel(world_model, plain(rung.world_model.train), out / "unused")
+        result = evaluate_checkpoint(from_run / "train", _eval_env(rung), model,
+                                     build_classifiers(rung), build_planner(rung, world_model),
+                                     _ladder_algorithm(rung), out / "eval", task=cfg.task.name)
+    else:
+        result = _load_eval(out / "eval")
+    return result, _avid_explanation(rung, run_dir, result)
+
+
+def _load_eval(folder: Path) -> EvalResult:
+    """The EvalResult the main job wrote to ``eval.json``."""
+    from avid_rl.learning.evaluate import TrialResult
+
+    js = json.loads((folder / "eval.json").read_text())
+    trials = [TrialResult(**t) for t in js["trials"]]
+    return EvalResult(num_stages=js["num_stages"], trials=trials, successes=js["successes"],
+                      rates=js["rates"], intervals=[tuple(iv) for iv in js["intervals"]],
+                      wall_s=js["wall_s"], training=js.get("training", {}),
+                      files=js.get("files", {}))
+
+
+# ------------------------------------------------------------------------------ writers
+def write_ladder(rows: list[dict[str, Any]], out: Path, task: str) -> dict[str, Path]:
+    """``ladder.md`` (table + explanations), ``ladder.csv``, ``ladder.json``, ``ladder.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    S = max(len(r["rates"]) for r in rows)
+    paths = {name: out / f"ladder.{name}" for name in ("md", "csv", "json", "png")}
+    with paths["csv"].open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["rung", "stage", "successes", "trials", "rate", "wilson_lo", "wilson_hi",
+                    "wall_s"])
+        for r in rows:
+            for s in range(len(r["rates"])):
+                lo, hi = r["intervals"][s]
+                w.writerow([r["rung"], s + 1, r["successes"][s], r["trials"],
+                            f"{r['rates'][s]:.4f}", f"{lo:.4f}", f"{hi:.4f}",
+                            f"{r['wall_s']:.1f}"])
+    head = "| rung | " + " | ".join(f"stage {s}" for s in range(1, S + 1)) + " | wall |"
+    lines = [f"# Diagnostic ladder: {task}", "",
+             "Per-stage cumulative success (95 % Wilson interval) under AVID's evaluation "
+             f"protocol, {rows[0]['trials']} trials on the same seeds for every rung.", "",
+             head, "|---|" + "---|" * S + "---|"]
+    for r in rows:
+        cells = [f"{100 * r['rates'][s]:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+                 for s, (lo, hi) in enumerate(r["intervals"])]
+        lines.append(f"| {TITLES[r['rung']]} | " + " | ".join(cells) +
+                     f" | {r['wall_s'] / 60:.1f} min |")
+    lines += ["", "What explains each rung:", ""]
+    lines += [f"- **{TITLES[r['rung']]}**: {r['explain']['text']}" for r in rows]
+    lines += ["", drop_verdict(rows), ""]
+    paths["md"].write_text("\n".join(lines))
+    paths["json"].write_text(json.dumps(rows, indent=2, default=str))
+
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * S, 3.4))
+    width = 0.8 / len(rows)
+    for i, r in enumerate(rows):
+        x = np.arange(len(r["rates"])) + (i - (len(rows) - 1) / 2) * width
+        rates = np.array(r["rates"])
+        err = np.array([[rate - lo, hi - rate] for rate, (lo, hi) in
+                        zip(rates, r["intervals"], strict=True)]).T
+        ax.bar(x, np.maximum(rates, 0.01), width, yerr=err, capsize=2,
+               label=TITLES[r["rung"]])
+    ax.set_xticks(np.arange(S), [f"stage {s}" for s in range(1, S + 1)])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success up to stage")
+    ax.set_title(f"diagnostic ladder: {task} ({rows[0]['trials']} trials)")
+    ax.legend(fontsize=6, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(paths["png"], dpi=130)
+    plt.close(fig)
+    return paths
+
+
+def drop_verdict(rows: list[dict[str, Any]]) -> str:
+    """One sentence: the first rung whose stage-1 success falls well below the one above."""
+    for upper, lower in zip(rows, rows[1:], strict=False):
+        if lower["rates"][0] + 0.2 <= upper["rates"][0]:
+            return (f"Success drops between rung '{upper['rung']}' "
+                    f"({upper['rates'][0]:.0%} at stage 1) and '{lower['rung']}' "
+                    f"({lower['rates'][0]:.0%}): the component that rung adds fails.")
+    if rows[0]["rates"][0] < 0.5:
+        return (f"Already the top rung '{rows[0]['rung']}' fails at stage 1 "
+                f"({rows[0]['rates'][0]:.0%}): the planner settings or the task itself.")
+    return "No rung drops by 20 points or more at stage 1."
+
+
+# --------------------------------------------------------------------------------- job
+def diagnose_job(cfg: DictConfig) -> dict[str, Any]:
+    """``avid-rl job=diagnose``: run the selected rungs, write the ladder table and plot."""
+    from avid_rl.pipeline import run_dir_of
+
+    rungs, from_run = check_diagnose_config(cfg)
+    out = run_dir_of(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    runners: dict[str, Callable[[Path], tuple[EvalResult, dict[str, Any]]]] = {
+        "sim_planning": lambda o: rung_sim_planning(cfg, o),
+        "privileged_reward": lambda o: rung_privileged_reward(cfg, o),
+        "oracle_translation": lambda o: rung_avid(cfg, o, translator="oracle"),
+        "avid": lambda o: rung_avid(cfg, o, from_run=from_run),
+    }
+    rows = []
+    for name in rungs:
+        t0 = time.monotonic()
+        log.info("ladder: rung %s", name)
+        result, explain = runners[name](out / name)
+        rows.append({"rung": name, "trials": len(result.trials), "rates": result.rates,
+                     "successes": result.successes,
+                     "intervals": [list(iv) for iv in result.intervals],
+                     "wall_s": time.monotonic() - t0, "explain": explain})
+        log.info("ladder: %s per-stage success %s", name, [f"{r:.0%}" for r in result.rates])
+        write_ladder(rows, out, cfg.task.name)  # after every rung: a kill loses little
+    paths = write_ladder(rows, out, cfg.task.name)
+    log.info("ladder: %s", paths["md"])
+    return {"report": str(paths["md"]), "rows": rows,
+            "success_rate": rows[-1]["rates"] if rows else []}

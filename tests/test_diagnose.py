@@ -1,0 +1,72 @@
+"""``avid-rl job=diagnose``: the diagnostic ladder at the smoke preset, and its bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from avid_rl.cli import config_dir
+from avid_rl.diagnostics.ladder import RUNGS, drop_verdict
+from avid_rl.pipeline import run_job
+
+
+def ladder_cfg(tmp: Path, *overrides: str):
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        return compose("config", overrides=["preset=smoke", "job=diagnose",
+                                            f"cache_dir={tmp / 'cache'}",
+                                            f"run_dir={tmp / 'run'}", *overrides])
+
+
+def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
+    out = run_job(ladder_cfg(tmp_path))
+    run = tmp_path / "run"
+    assert Path(out["report"]) == run / "ladder.md"
+    md = (run / "ladder.md").read_text()
+    for title in ("true simulator", "privileged classifiers", "translator=oracle", "4. AVID"):
+        assert title in md
+    assert "open-loop latent error" in md and "key presses" in md
+    with (run / "ladder.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["rung"] for r in rows] == [r for r in RUNGS for _ in range(3)]
+    assert {r["trials"] for r in rows} == {"2"}
+    for r in rows:
+        assert 0.0 <= float(r["wilson_lo"]) <= float(r["rate"]) <= float(r["wilson_hi"]) <= 1
+    assert (run / "ladder.png").stat().st_size > 1000
+    js = json.loads((run / "ladder.json").read_text())
+    assert js[0]["explain"]["plans"] > 0  # rung 1 really planned in the simulator
+    assert set(js[1]["explain"]["world_model"]) >= {"rel_err_1", "latent_variance"}
+    for rung in RUNGS:  # each rung scored by the one evaluator: its trials.csv is there
+        assert (run / rung / ("eval" if rung in ("oracle_translation", "avid") else ".")
+                / "trials.csv").is_file()
+
+
+@pytest.mark.parametrize("override, match", [
+    ("diagnose.rungs=[sim_planning,teleport]", "teleport"),
+    ("diagnose.trials=0", "diagnose.trials"),
+])
+def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
+                                                match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        run_job(ladder_cfg(tmp_path, override))
+    assert not (tmp_path / "run").exists() and not (tmp_path / "cache").exists()
+
+
+def test_from_run_without_components_fails_before_writing(tmp_path: Path) -> None:
+    empty = tmp_path / "not_a_run"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match="no trained components"):
+        run_job(ladder_cfg(tmp_path, f"diagnose.from_run={empty}"))
+    assert not (tmp_path / "run").exists() and not (tmp_path / "cache").exists()
+
+
+def test_verdict_names_the_rung_where_success_drops() -> None:
+    rows = [{"rung": "sim_planning", "rates": [0.9]}, {"rung": "privileged_reward",
+                                                       "rates": [0.8]},
+            {"rung": "oracle_translation", "rates": [0.1]}, {"rung": "avid", "rates": [0.0]}]
+    assert "'privileged_reward'" in drop_verdict(rows) and "'oracle_translation'" in \
+        drop_verdict(rows)
+    assert "top rung" in drop_verdict([{"rung": "sim_planning", "rates": [0.0]}])
