@@ -48,8 +48,11 @@ class SimRobot:
 
     def _observation(self, td: TensorDict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         self._td = td
-        state = {k: v for k, v in td.get(keys.STATE).items()}
-        state["unrecoverable"] = torch.tensor(self.env.unrecoverable())
+        privileged = td.get(keys.STATE, None)
+        state = {k: v for k, v in privileged.items()} if privileged is not None else {}
+        if keys.STAGE in td.keys():  # the env's in-order stage counter
+            state["stage"] = td.get(keys.STAGE)
+        state["unrecoverable"] = torch.tensor(bool(self.env.unrecoverable()))
         return td.get(keys.PIXELS), state
 
     def reset(self, seed: int | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -60,7 +63,7 @@ class SimRobot:
     def step(self, action: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if self._td is None:
             raise RuntimeError("reset() the env before step()")
-        td = self._td.exclude(keys.STATE).clone()
+        td = self._td.exclude(keys.STATE, keys.STAGE).clone()
         td.set(keys.ACTION, torch.as_tensor(action, dtype=torch.float32).reshape(-1))
         return self._observation(self.env.step(td).get("next"))
 

@@ -1,16 +1,18 @@
 """Evaluation as in the paper's §V: N trials on new seeds, no feedback, strict predicates.
 
-Each trial resets the env with a new seed and runs the stage machine without an oracle:
-for each stage the robot runs MPC towards C_stage; while the classifier says "not yet"
-(C_stage ≤ α) it resets with C_{stage-1} and retries, up to ``max_tries`` (default K) times;
-then it moves on. A stage counts only if its ground-truth predicate holds at the moment the
-robot moves on, and the success of stage i is cumulative ("up to and including stage i"),
-so a trial stops at its first failed stage. An unrecoverable state also ends the trial
-(no manual interventions at evaluation time).
+One evaluator and one success rule serve every method (AVID, the diagnostic ladder's rungs
+and the comparisons): :func:`run_policy_trial` drives any :class:`StagePolicy` and scores it
+with :func:`advance_stage`, the in-order "highest stage reached" on the simulator's strict
+predicates. Stage-aware policies run the forward/reset behaviour (MPC towards C_stage; while
+C_stage ≤ α reset with C_{stage-1} and retry, up to ``max_tries`` (default K) times; then move
+on, and a stage not reached by then ends the trial); the others act for ``max_steps``.
+Success of stage i is cumulative ("up to and including stage i"). An unrecoverable state
+also ends the trial (no manual interventions at evaluation time).
 
-Outputs (in ``out_dir``): ``trials.csv`` (one row per trial), ``eval.json`` (rates, 95% Wilson
-intervals, counters), ``table.md`` (the paper's Table II layout), ``feedback.png`` (the Fig. 5
-analogue from the training query log) and a few rollout videos.
+Outputs (in ``out_dir``): ``trials.csv`` (one row per trial, one layout for all methods),
+``eval.json`` (rates, 95% Wilson intervals, counters), ``table.md`` (the paper's Table II
+layout), ``feedback.png`` (the Fig. 5 analogue from the training query log) and a few
+rollout videos.
 """
 
 from __future__ import annotations
@@ -28,8 +30,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from avid_rl import keys
-from avid_rl.learning.oracles import read_query_log, stage_reached, write_query_csv
+from avid_rl.learning.oracles import read_query_log, write_query_csv
 from avid_rl.learning.stagewise import (
     ATTEMPT_LOG,
     QUERY_LOG,
@@ -60,18 +61,52 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+PROTOCOL_VERSION = 2
+"""The evaluation protocol's version, written into every ``results.json``. Bump it when the
+success rule or the trial layout changes: ``launch/aggregate.py`` refuses to pool runs
+written under another version. (1: two evaluators with different rules; 2: one rule.)"""
+
+
+def advance_stage(reached: int, state: dict[str, Any]) -> int:
+    """The one success rule: the highest stage reached *in order* so far.
+
+    Stage ``i`` is reached once its strict predicate holds after stage ``i-1`` was reached
+    (``state["predicates"]``, bool ``[S]``, entry ``i-1`` for stage ``i``). An env that keeps
+    the same in-order counter itself (``AvidEnv``'s ``stage`` key) may report it as
+    ``state["stage"]`` instead. The counter never goes back.
+    """
+    predicates = state.get("predicates")
+    if predicates is not None:
+        p = np.asarray(torch.as_tensor(predicates).cpu().numpy(), dtype=bool).reshape(-1)
+        while reached < p.size and p[reached]:
+            reached += 1
+    if state.get("stage") is not None:
+        reached = max(reached, int(torch.as_tensor(state["stage"]).reshape(-1)[0]))
+    return reached
+
+
+def holds_now(state: dict[str, Any], stage: int) -> bool:
+    """Stage ``stage``'s strict predicate holds on this frame (True where the env reports
+    only its in-order counter; stage 0 always holds)."""
+    predicates = state.get("predicates")
+    if stage <= 0 or predicates is None:
+        return True
+    return bool(torch.as_tensor(predicates).reshape(-1)[stage - 1])
+
+
 @dataclass
 class TrialResult:
-    """One evaluation trial."""
+    """One evaluation trial: stages 1..``stages_passed`` succeeded, in order."""
 
     trial: int
     seed: int
     stages_passed: int  # cumulative: stages 1..stages_passed all succeeded
     stage_ok: list[bool]
-    tries: list[int]  # forward tries used per stage reached
+    tries: list[int]  # forward tries used per stage attempted (stage-aware methods)
     steps: int
     unrecoverable: bool
     wall_s: float
+    first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 never
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
 
 
@@ -142,62 +177,93 @@ class LatentStagePolicy:
 
 
 def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int,
-                     trial: int = 0, record: bool = False) -> TrialResult:
-    """One feedback-free trial with the forward/reset behaviour; scored on ground truth."""
+                     trial: int = 0, record: bool = False, max_steps: int | None = None
+                     ) -> TrialResult:
+    """One feedback-free trial, scored on ground truth by the one success rule.
+
+    The rule: stages count in order (:func:`advance_stage`), and the stage a policy is in
+    when it leaves it must hold at that moment (:func:`holds_now`; a cup put on the cabinet
+    that then topples is a failure, as in the paper).
+
+    A stage-aware policy (the default; ``policy.stage_aware = False`` opts out) runs the
+    paper's forward/reset behaviour: for each stage, MPC towards it for
+    ``cfg.attempt_steps``; while its score says "not yet" (≤ α) reset towards the previous
+    stage and retry, up to ``cfg.eval.max_tries`` (default K) forward tries; then it leaves
+    the stage, which counts if it was reached and holds now; the first that does not ends
+    the trial. A policy that does not know stages (BC, BCO, TCN, ...) acts for ``max_steps``
+    steps and leaves its highest stage only at the end of the trial, so that stage must
+    still hold then. An unrecoverable state (no manual interventions at evaluation) ends
+    any trial.
+    """
     t0 = time.monotonic()
     S = int(env.num_stages)
     max_tries = cfg.eval.max_tries or cfg.K
     reset_steps = cfg.reset_steps if cfg.reset_steps is not None else cfg.attempt_steps
+    stage_aware = bool(getattr(policy, "stage_aware", True))
+    if not stage_aware and (max_steps is None or max_steps < 1):
+        raise ValueError(f"a policy without stages needs max_steps >= 1, got {max_steps}")
     pixels, state = env.reset(seed=seed)
     current = [torch.as_tensor(pixels), state]
     frames = [np.asarray(current[0])] if record else []
+    first = [-1] * S
+    reached = advance_stage(0, state)
+    first[:reached] = [0] * reached
     steps = 0
+    unrecoverable = False
+
+    def step(goal: int) -> bool:
+        """One env step of the policy towards ``goal``; False when the trial must end."""
+        nonlocal steps, reached, unrecoverable
+        action = torch.as_tensor(policy.act(current[0], current[1], goal))
+        pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0))
+        current[0], current[1] = torch.as_tensor(pix), st
+        steps += 1
+        if record:
+            frames.append(np.asarray(current[0]))
+        now = advance_stage(reached, st)
+        for i in range(reached, now):
+            first[i] = steps
+        reached = now
+        unrecoverable = bool(torch.as_tensor(st.get("unrecoverable", False)).any())
+        return not unrecoverable
 
     def mpc(goal: int, n: int) -> bool:
-        nonlocal steps
         policy.reset()
         for _ in range(n):
             if cfg.stop_on_threshold and policy.prob(current[0], current[1], goal) > cfg.alpha:
                 return True
-            action = torch.as_tensor(policy.act(current[0], current[1], goal))
-            pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0))
-            current[0], current[1] = torch.as_tensor(pix), st
-            steps += 1
-            if record:
-                frames.append(np.asarray(current[0]))
-            if bool(torch.as_tensor(st.get("unrecoverable", False)).any()):
+            if not step(goal):
                 return False
         return True
 
-    stage_ok: list[bool] = []
     tries: list[int] = []
-    unrecoverable = False
-    for stage in range(1, S + 1):
-        used = 0
-        for used in range(1, max_tries + 1):
-            if not mpc(stage, cfg.attempt_steps):
-                unrecoverable = True
-                break
-            prob = policy.prob(current[0], current[1], stage)
-            if prob > cfg.alpha or used == max_tries:
-                break
-            if not mpc(stage - 1, reset_steps):
-                unrecoverable = True
-                break
-        tries.append(used)
-        ok = not unrecoverable and stage_reached(current[1][keys.PREDICATES[-1]], stage)
-        stage_ok.append(bool(ok))
-        if not ok:
-            break
     passed = 0
-    for ok in stage_ok:
-        if not ok:
-            break
-        passed += 1
+    if not stage_aware:
+        policy.reset()
+        for _ in range(int(max_steps or 0)):
+            if reached >= S or not step(S):
+                break
+        passed = reached if not unrecoverable and holds_now(current[1], reached) \
+            else max(0, reached - 1)
+    else:
+        for stage in range(1, S + 1):
+            used = 0
+            for used in range(1, max_tries + 1):
+                if not mpc(stage, cfg.attempt_steps):
+                    break
+                prob = policy.prob(current[0], current[1], stage)
+                if prob > cfg.alpha or used == max_tries:
+                    break
+                if not mpc(stage - 1, reset_steps):
+                    break
+            tries.append(used)
+            if unrecoverable or reached < stage or not holds_now(current[1], stage):
+                break
+            passed = stage
     return TrialResult(trial=trial, seed=seed, stages_passed=passed,
-                       stage_ok=stage_ok + [False] * (S - len(stage_ok)), tries=tries,
-                       steps=steps, unrecoverable=unrecoverable,
-                       wall_s=time.monotonic() - t0, frames=frames)
+                       stage_ok=[i < passed for i in range(S)], tries=tries, steps=steps,
+                       unrecoverable=unrecoverable, wall_s=time.monotonic() - t0,
+                       first_step=first, frames=frames)
 
 
 def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
@@ -226,7 +292,8 @@ def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
 def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                     out_dir: str | os.PathLike, training: dict[str, Any] | None = None,
                     run_dir: str | os.PathLike | None = None, image_scale: int = 4,
-                    task: str = "task", desc: str = "evaluation") -> EvalResult:
+                    task: str = "task", desc: str = "evaluation",
+                    max_steps: int | None = None) -> EvalResult:
     """Run ``cfg.eval.trials`` trials of any :class:`StagePolicy` on seeds
     ``cfg.eval.seed + i`` under the one protocol; write trials.csv, table.md, eval.json,
     videos (and the feedback plot when ``run_dir`` has a query log)."""
@@ -240,7 +307,7 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
     trials = []
     for i in tqdm(range(ev.trials), desc=desc, disable=not cfg.progress, leave=False):
         trials.append(run_policy_trial(env, policy, cfg, seed=ev.seed + i, trial=i,
-                                       record=i < ev.videos))
+                                       record=i < ev.videos, max_steps=max_steps))
     successes = [sum(t.stages_passed >= s for t in trials) for s in range(1, S + 1)]
     result = EvalResult(num_stages=S, trials=trials, successes=successes,
                         rates=[k / len(trials) for k in successes],
@@ -294,15 +361,20 @@ def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
 
 
 def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> Path:
-    cols = ["trial", "seed", "stages_passed", *[f"stage{s}" for s in range(1, num_stages + 1)],
-            "tries", "steps", "unrecoverable", "wall_s"]
-    with path.open("w", newline="") as f:
+    """The one ``trials.csv`` layout, for every method (written atomically)."""
+    stages = range(1, num_stages + 1)
+    cols = ["trial", "seed", "stages_passed", *[f"stage{s}" for s in stages],
+            *[f"first_step{s}" for s in stages], "tries", "steps", "unrecoverable", "wall_s"]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
         for t in trials:
+            first = t.first_step or [-1] * num_stages
             w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
-                        " ".join(map(str, t.tries)), t.steps, int(t.unrecoverable),
+                        *first, " ".join(map(str, t.tries)), t.steps, int(t.unrecoverable),
                         f"{t.wall_s:.3f}"])
+    os.replace(tmp, path)
     return path
 
 
