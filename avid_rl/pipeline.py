@@ -294,28 +294,23 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
 
 def write_results(cfg: DictConfig, run_dir: Path, result: Any, data: dict[str, Any],
                   training: dict[str, Any]) -> Path:
-    """``results.json`` in the run-results contract (docs/architecture.md)."""
+    """AVID's ``results.json`` + ``trials.csv``, through the one results writer."""
+    from avid_rl.runs.results import DataBudget, build_results
+    from avid_rl.runs.results import write_results as write
+
     pretraining = data["human_random"]["frames"] + data["robot_random"]["frames"]
-    queries_ok = int(training.get("queries_success", 0))
-    queries_no = int(training.get("queries_failure", 0))
-    results = {
-        "method": cfg.method.name, "task": cfg.task.name, "preset": cfg.preset.name,
-        "seed": int(cfg.seed), "status": "ok", "error": None,
-        "num_stages": int(result.num_stages), "trials": len(result.trials),
-        "successes": [int(k) for k in result.successes],
-        "success_rate": [float(r) for r in result.rates],
-        "wilson_95": [[float(lo), float(hi)] for lo, hi in result.intervals],
-        "images": {"demo": data["human_demos"]["frames"], "pretraining": pretraining,
-                   "online": int(training.get("online_images", 0))},
-        "key_presses": {"success": queries_ok, "failure": queries_no,
-                        "total": queries_ok + queries_no},
-        "manual_interventions": int(training.get("manual_interventions", 0)),
-        "wall_time_s": float(training.get("wall_time_s", 0.0)) + float(result.wall_s),
-        "assumptions": plain(cfg.method.get("assumptions", {})),
-    }
-    path = run_dir / "results.json"
-    path.write_text(json.dumps(results, indent=2))
-    return path
+    results = build_results(
+        method=cfg.method.name, task=cfg.task.name, preset=cfg.preset.name,
+        seed=int(cfg.seed), num_stages=int(result.num_stages), trials=result.trials,
+        budget=DataBudget(demo=data["human_demos"]["frames"], pretraining=pretraining,
+                          online=int(training.get("online_images", 0))),
+        assumptions=plain(cfg.method.get("assumptions", {})),
+        wall_time_s=float(training.get("wall_time_s", 0.0)) + float(result.wall_s),
+        key_presses={"success": int(training.get("queries_success", 0)),
+                     "failure": int(training.get("queries_failure", 0))},
+        manual_interventions=int(training.get("manual_interventions", 0)),
+        extra={"translator": cfg.translator.name})
+    return write(run_dir, results, result.trials)
 
 
 def run_main(cfg: DictConfig) -> dict[str, Any]:

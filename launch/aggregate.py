@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from avid_rl.learning.evaluate import PROTOCOL_VERSION
 from avid_rl.learning.evaluate import wilson_interval as _wilson
 
 RESULTS_FILE = "results.json"
@@ -370,12 +371,25 @@ def bar_plot(cells: dict[tuple[str, str], Cell], path: Path) -> Path:
     return path
 
 
+def check_protocol(runs: Sequence[Run]) -> None:
+    """Refuse to pool runs whose results were written under another evaluation protocol
+    (another success rule or trial layout): their rates are not comparable."""
+    other = [(r.path, r.results.get("protocol")) for r in runs
+             if r.results and r.results.get("protocol") != PROTOCOL_VERSION]
+    if other:
+        listed = "; ".join(f"{str(p)!r}: protocol {v}" for p, v in other[:5])
+        raise ValueError(f"{len(other)} run(s) were evaluated under another protocol than "
+                         f"version {PROTOCOL_VERSION} ({listed}); rerun them with this code "
+                         f"or aggregate them separately")
+
+
 def aggregate(root: str | Path, out_dir: str | Path | None = None) -> dict[str, Any]:
     """Read every run under ``root``; write the tables, CSVs and plot; return a summary."""
     root = Path(root)
     runs = load_runs(root)
     if not runs:
         raise FileNotFoundError(f"no run folders (results.json or .hydra/) under {str(root)!r}")
+    check_protocol(runs)
     out = Path(out_dir) if out_dir is not None else root / "aggregate"
     out.mkdir(parents=True, exist_ok=True)
     cells = group(runs)

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from avid_rl.methods.common import DataBudget, TrialRecord, build_results, write_results
+from avid_rl.learning.evaluate import TrialResult
+from avid_rl.runs.results import DataBudget, build_results, write_results
 
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("aggregate", ROOT / "launch" / "aggregate.py")
@@ -32,9 +33,10 @@ def _hydra(folder: Path, method: str, task: str, seed: int, stages: int) -> None
 def _ok_run(folder: Path, method: str, task: str, seed: int, stages: list[int], S: int,
             demo: int = 10) -> None:
     _hydra(folder, method, task, seed, S)
-    recs = [TrialRecord(i, 100 + i, s, 5, S) for i, s in enumerate(stages)]
+    recs = [TrialResult(i, 100 + i, s, [j < s for j in range(S)], [], 5, False, 0.0)
+            for i, s in enumerate(stages)]
     res = build_results(method=method, task=task, preset="smoke", seed=seed, num_stages=S,
-                        records=recs, budget=DataBudget(demo, 20, 3), assumptions=ASSUME[method])
+                        trials=recs, budget=DataBudget(demo, 20, 3), assumptions=ASSUME[method])
     write_results(folder, res, recs)
 
 
@@ -49,7 +51,7 @@ def sweep(tmp_path: Path) -> Path:
     failed = root / "method=avid,seed=0,task=coffee"
     _hydra(failed, "avid", "coffee", 0, 3)
     res = build_results(method="avid", task="coffee", preset="smoke", seed=0, num_stages=3,
-                        records=[], budget=DataBudget(), assumptions=ASSUME["avid"],
+                        trials=[], budget=DataBudget(), assumptions=ASSUME["avid"],
                         status="failed", error="RuntimeError: out of memory")
     write_results(failed, res, [])
     # a job that died before writing anything
@@ -122,3 +124,12 @@ def test_inconsistent_results_count_as_failed(tmp_path: Path) -> None:
     (run / "results.json").write_text(json.dumps(res))
     (only,) = agg.load_runs(tmp_path)
     assert only.status == "failed" and "stage counts" in only.error
+
+
+def test_aggregate_refuses_another_protocol(sweep: Path) -> None:
+    path = next(sweep.rglob("results.json"))
+    res = json.loads(path.read_text())
+    res["protocol"] = 1  # written by the old code, with its other success rule
+    path.write_text(json.dumps(res))
+    with pytest.raises(ValueError, match="another protocol"):
+        agg.aggregate(sweep)

@@ -22,26 +22,26 @@ from torchrl.envs import EnvBase
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, save_frames
+from avid_rl.learning.evaluate import TrialResult
 from avid_rl.methods import RUNNERS, build_runner, run_method, wilson_interval
 from avid_rl.methods.common import (
-    ASSUMPTION_KEYS,
-    DataBudget,
-    TrialRecord,
-    build_results,
+    MethodRunner,
+    Trained,
     eval_seeds,
     random_shift,
     rollout,
     to_net,
 )
-from avid_rl.methods.pixel_space import StageWisePixelPolicy
+from avid_rl.methods.pixel_space import PixelStagePolicy
 from avid_rl.methods.tcn import TCNReward, sample_triplets
+from avid_rl.runs.results import ASSUMPTION_KEYS, DataBudget, build_results
 
 CONF = str(Path(__file__).resolve().parent.parent / "conf")
 SIZE = 16
 TARGETS = ((0.3, 0.3), (0.7, 0.7))
-RESULT_KEYS = {"method", "task", "preset", "seed", "status", "error", "num_stages", "trials",
-               "successes", "success_rate", "wilson_95", "images", "key_presses",
-               "manual_interventions", "wall_time_s", "assumptions"}
+RESULT_KEYS = {"protocol", "method", "task", "preset", "seed", "status", "error",
+               "num_stages", "trials", "successes", "success_rate", "wilson_95", "images",
+               "key_presses", "manual_interventions", "wall_time_s", "assumptions"}
 
 
 class ToyStageEnv(EnvBase):
@@ -182,16 +182,17 @@ def test_wilson_interval_known_values() -> None:
 
 
 def test_build_results_counts_cumulative_stages() -> None:
-    recs = [TrialRecord(i, i, stage, 5, 3) for i, stage in enumerate([0, 1, 3, 2])]
+    recs = [TrialResult(i, i, stage, [s < stage for s in range(3)], [], 5, False, 0.0)
+            for i, stage in enumerate([0, 1, 3, 2])]
     res = build_results(method="bc", task="coffee", preset="smoke", seed=0, num_stages=3,
-                        records=recs, budget=DataBudget(1, 2, 3),
+                        trials=recs, budget=DataBudget(1, 2, 3),
                         assumptions=dict.fromkeys(ASSUMPTION_KEYS, False))
     assert set(res) == RESULT_KEYS
     assert res["successes"] == [3, 2, 1] and res["trials"] == 4
     assert res["success_rate"] == [0.75, 0.5, 0.25]
     assert res["images"] == {"demo": 1, "pretraining": 2, "online": 3}
     with pytest.raises(ValueError, match="assumptions lack"):
-        build_results(method="x", task="t", preset="p", seed=0, num_stages=1, records=[],
+        build_results(method="x", task="t", preset="p", seed=0, num_stages=1, trials=[],
                       budget=DataBudget(), assumptions={"stage_aware": True})
 
 
@@ -365,32 +366,70 @@ class _FakePlanner:
         return torch.full((2, 4), float(stage))
 
 
-def test_stagewise_policy_forward_reset_and_give_up() -> None:
-    obs = TensorDict({keys.PIXELS: torch.zeros(SIZE, SIZE, 3, dtype=torch.uint8)}, [])
-    # stage 1 passes on the 2nd attempt; stage 2 never passes (K = 2 attempts)
+def test_pixel_policy_runs_avids_stage_machine_forward_reset_and_give_up() -> None:
+    from avid_rl.agent import SimRobot
+    from avid_rl.learning.evaluate import run_policy_trial
+    from avid_rl.learning.stagewise import AlgorithmConfig
+
+    # stage 1 passes on the 2nd forward try; stage 2 never passes (K = 2 tries)
     clf = _FakeClassifiers({1: [0.1, 0.9], 2: [0.2, 0.3]})
     planner = _FakePlanner(clf)
-    policy = StageWisePixelPolicy(planner, num_stages=2, alpha=0.8, max_attempts=2,
-                                  attempt_steps=2, replan_every=2)
-    actions = []
-    while not policy.finished and len(actions) < 50:
-        actions.append(float(policy(obs)[0]))
-    # fwd 1, reset to 0, fwd 1 (pass), fwd 2, reset to 1, fwd 2 (fail twice): give up
+    policy = PixelStagePolicy(planner, replan_every=2)
+    cfg = AlgorithmConfig(K=2, attempt_steps=2, stop_on_threshold=False, progress=False)
+    trial = run_policy_trial(SimRobot(ToyStageEnv()), policy, cfg, seed=0)
+    # fwd 1, reset to 0, fwd 1 (pass), fwd 2, reset to 1, fwd 2 (fails twice): the trial ends
     assert planner.targets == [1, 0, 1, 2, 1, 2]
-    assert actions == [1, 1, 0, 0, 1, 1, 2, 2, 1, 1, 2, 2, 0]  # last: given up, stand still
-    assert [e["prob"] for e in policy.log] == pytest.approx([0.1, 0.9, 0.2, 0.3])
+    assert trial.tries == [2, 2] and trial.steps == 12
 
 
-def test_pixel_space_attempts_follow_avids_evaluation() -> None:
-    from avid_rl.methods.pixel_space import PixelSpaceRunner
+class _Replay:
+    """The same action sequence whatever the frame: two methods, identical episodes."""
 
-    flags = dict(stage_aware=True, human_obs=True, robot_obs=False, robot_actions=False)
-    runner = PixelSpaceRunner(assumptions=flags, attempt_steps=5)
-    cfg = {"task": {"num_stages": 3}, "algorithm": {"K": 3, "eval": {"max_tries": None}}}
-    assert runner.attempts(cfg) == 3 and runner.max_steps(cfg) == 3 * 3 * 2 * 5
-    cfg["algorithm"]["eval"]["max_tries"] = 2
-    assert runner.attempts(cfg) == 2
-    assert PixelSpaceRunner(assumptions=flags, max_attempts=1).attempts(cfg) == 1
+    def __init__(self, actions: torch.Tensor) -> None:
+        self.actions, self.t = actions, 0
+
+    def reset(self) -> None:
+        self.t = 0
+
+    def __call__(self, obs) -> torch.Tensor:
+        self.t += 1
+        return self.actions[min(self.t - 1, len(self.actions) - 1)]
+
+
+REPLAY = torch.tensor([[0.5, 0.5, 0.0, 0.0]] * 6 + [[1.0, 1.0, 0.0, 0.0]] * 12)
+
+
+class _ReplayBC(MethodRunner):
+    name = "bc"
+
+    def train(self, cfg, datasets, out_dir, *, translator, env) -> Trained:
+        return Trained(_Replay(REPLAY), DataBudget())
+
+
+class _ReplayBCO(_ReplayBC):
+    name = "bco"
+
+
+def test_two_methods_on_the_same_episodes_are_scored_identically(tmp_path: Path) -> None:
+    """One evaluator, one rule, one writer: the scores depend on the episode only."""
+    cfg = OmegaConf.create({"seed": 0, "task": {"name": "toy", "num_stages": 2,
+                                                "demo_steps": 18},
+                            "preset": {"name": "smoke"},
+                            "algorithm": {"eval": {"trials": 4, "seed": 500}}})
+    flags = dict.fromkeys(ASSUMPTION_KEYS, False)
+    out = {}
+    for cls in (_ReplayBC, _ReplayBCO):
+        runner = cls(assumptions=flags)
+        out[cls.name] = runner.run(cfg, {}, tmp_path / cls.name,
+                                   env_factory=lambda seed: ToyStageEnv(seed=seed))
+    assert out["bc"]["protocol"] == out["bco"]["protocol"] == 2
+    assert out["bc"]["successes"] == out["bco"]["successes"]
+    assert sum(out["bc"]["successes"]) > 0  # the replay does reach stages: a real check
+    rows = {name: list(csv.DictReader((tmp_path / name / "trials.csv").open()))
+            for name in out}
+    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in rows["bc"]]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in rows["bco"]]
+    assert [int(r["seed"]) for r in rows["bc"]] == [500, 501, 502, 503]  # AVID's seeds
 
 
 def test_tcn_triplets_respect_windows() -> None:

@@ -21,17 +21,13 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from avid_rl.methods.common import (
+from avid_rl.learning.evaluate import wilson_interval
+from avid_rl.methods.common import MethodRunner, Translator, evaluate, identity_translator
+from avid_rl.runs.results import (
     RESULTS_FILE,
     TRIALS_FILE,
     DataBudget,
-    MethodRunner,
-    Translator,
-    TrialRecord,
     build_results,
-    evaluate,
-    identity_translator,
-    wilson_interval,
     write_results,
 )
 
@@ -230,7 +226,7 @@ def _write_failure(cfg: DictConfig, out: Path, err: BaseException) -> None:
         method=name, task=str(OmegaConf.select(cfg, "task.name", default="?")),
         preset=str(OmegaConf.select(cfg, "preset.name", default="?")),
         seed=int(OmegaConf.select(cfg, "seed", default=0)),
-        num_stages=int(OmegaConf.select(cfg, "task.num_stages", default=0)), records=[],
+        num_stages=int(OmegaConf.select(cfg, "task.num_stages", default=0)), trials=[],
         budget=DataBudget(), assumptions=assumptions, status="failed",
         error=f"{type(err).__name__}: {err}")
     write_results(out, results, [])
@@ -246,7 +242,7 @@ def runner_class(name: str) -> type[MethodRunner]:
 
 __all__ = [
     "NEEDS", "RESULTS_FILE", "RUNNERS", "TRIALS_FILE", "DataBudget", "MethodRunner",
-    "TrialRecord", "build_results", "build_runner", "evaluate", "identity_translator",
+    "build_results", "build_runner", "evaluate", "identity_translator",
     "attach_shared_rl", "load_datasets", "resolve_translator", "run_method", "runner_class",
     "wilson_interval", "write_results",
 ]

@@ -2,17 +2,16 @@
 
 A method is a :class:`MethodRunner` built from ``conf/method/<name>.yaml`` with
 ``hydra.utils.instantiate``. ``run(cfg, datasets, out_dir)`` trains from the collected
-frame datasets, evaluates ``N`` trials in :class:`~avid_rl.envs.AvidEnv` on fresh seeds
-(strict ground-truth stages: the highest ``stage`` reached in the episode), and writes
-``results.json`` + ``trials.csv`` in the schema of ``docs/architecture.md`` ("Run results").
+frame datasets, evaluates ``N`` trials in :class:`~avid_rl.envs.AvidEnv` on AVID's
+evaluation seeds with AVID's evaluator and success rule
+(:func:`avid_rl.learning.evaluate.evaluate_policy`), and writes ``results.json`` +
+``trials.csv`` through :mod:`avid_rl.runs.results`, the one results writer.
 The data budget is logged the way Table I of the paper counts it: demonstration,
 pretraining and online images.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import os
 import time
@@ -31,13 +30,17 @@ from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, check_writable, episode_bounds
-from avid_rl.learning.evaluate import wilson_interval  # one definition, shared with AVID
+from avid_rl.learning.evaluate import TrialResult, evaluate_policy
+from avid_rl.learning.stagewise import AlgorithmConfig, algorithm_config
+from avid_rl.runs.results import (
+    DataBudget,
+    build_results,
+    check_assumptions,
+    write_results,
+)
 
 log = logging.getLogger("avid_rl.methods")
 
-RESULTS_FILE = "results.json"
-TRIALS_FILE = "trials.csv"
-ASSUMPTION_KEYS = ("stage_aware", "human_obs", "robot_obs", "robot_actions")
 # Evaluation seeds live far from the collection seeds (collect uses seed * 1_000_003 +
 # 100_000 * k for k = 1..4), so evaluation always sees new initial states.
 EVAL_SEED_OFFSET = 900_000
@@ -60,107 +63,6 @@ def identity_translator(pixels: torch.Tensor) -> torch.Tensor:
     return pixels
 
 
-# --------------------------------------------------------------------------- statistics
-@dataclass
-class DataBudget:
-    """Images a method used, counted as in Table I of the paper."""
-
-    demo: int = 0
-    pretraining: int = 0
-    online: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return {"demo": int(self.demo), "pretraining": int(self.pretraining),
-                "online": int(self.online)}
-
-
-@dataclass
-class TrialRecord:
-    """One evaluation trial: the highest stage reached and when each stage was first hit."""
-
-    trial: int
-    seed: int
-    stage: int
-    steps: int
-    num_stages: int
-    first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 if not
-    unrecoverable: bool = False
-    wall_s: float = 0.0
-
-    def row(self) -> dict[str, Any]:
-        """The trials.csv row (column names as in avid_rl.learning.evaluate, plus extras)."""
-        row: dict[str, Any] = {"trial": self.trial, "seed": self.seed,
-                               "stages_passed": self.stage}
-        for i in range(1, self.num_stages + 1):
-            row[f"stage{i}"] = int(self.stage >= i)
-        row.update(steps=self.steps, success=int(self.stage >= self.num_stages),
-                   unrecoverable=int(self.unrecoverable), wall_s=round(self.wall_s, 3))
-        for i in range(1, self.num_stages + 1):
-            row[f"first_step{i}"] = self.first_step[i - 1] if self.first_step else -1
-        return row
-
-
-def check_assumptions(assumptions: Mapping[str, Any], method: str) -> dict[str, bool]:
-    """The four Table I flags, all present and boolean."""
-    missing = [k for k in ASSUMPTION_KEYS if k not in assumptions]
-    if missing:
-        raise ValueError(f"method {method!r}: assumptions lack {missing} (need {ASSUMPTION_KEYS})")
-    extra = sorted(set(assumptions) - set(ASSUMPTION_KEYS))
-    if extra:
-        raise ValueError(f"method {method!r}: unknown assumptions {extra}")
-    return {k: bool(assumptions[k]) for k in ASSUMPTION_KEYS}
-
-
-def build_results(*, method: str, task: str, preset: str, seed: int, num_stages: int,
-                  records: Sequence[TrialRecord], budget: DataBudget,
-                  assumptions: Mapping[str, Any], status: str = "ok", error: str | None = None,
-                  wall_time_s: float = 0.0, key_presses: Mapping[str, int] | None = None,
-                  manual_interventions: int = 0, extra: Mapping[str, Any] | None = None
-                  ) -> dict[str, Any]:
-    """The ``results.json`` dict of docs/architecture.md from per-trial records."""
-    if status not in ("ok", "failed"):
-        raise ValueError(f"status must be 'ok' or 'failed', got {status!r}")
-    n = len(records)
-    successes = [sum(r.stage >= i for r in records) for i in range(1, num_stages + 1)]
-    kp = {"success": 0, "failure": 0, "total": 0, **dict(key_presses or {})}
-    out = {
-        "method": method, "task": task, "preset": preset, "seed": int(seed),
-        "status": status, "error": error, "num_stages": int(num_stages), "trials": n,
-        "successes": successes,
-        "success_rate": [s / n if n else 0.0 for s in successes],
-        "wilson_95": [list(wilson_interval(s, n)) for s in successes] if n else [],
-        "images": budget.as_dict(), "key_presses": {k: int(v) for k, v in kp.items()},
-        "manual_interventions": int(manual_interventions), "wall_time_s": float(wall_time_s),
-        "assumptions": check_assumptions(assumptions, method),
-    }
-    if extra:
-        out["extra"] = dict(extra)
-    return out
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any],
-                  records: Sequence[TrialRecord]) -> Path:
-    """Write ``results.json`` and ``trials.csv`` (one row per trial) atomically."""
-    out = check_writable(out_dir)
-    _atomic_write_text(out / RESULTS_FILE, json.dumps(results, indent=2, default=str))
-    rows = [r.row() for r in records]
-    num_stages = int(results.get("num_stages", 0))
-    header = list(rows[0]) if rows else list(TrialRecord(0, 0, 0, 0, num_stages).row())
-    tmp = out / (TRIALS_FILE + ".tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=header)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, out / TRIALS_FILE)
-    return out / RESULTS_FILE
-
-
 # --------------------------------------------------------------------------- rollouts
 def eval_seeds(seed: int, trials: int, base: int | None = None) -> list[int]:
     """Evaluation seeds ``base + i``: ``algorithm.eval.seed`` (AVID's, so every method
@@ -171,8 +73,9 @@ def eval_seeds(seed: int, trials: int, base: int | None = None) -> list[int]:
 
 
 def rollout(env: Any, policy: Policy, max_steps: int, seed: int, record: bool = False
-            ) -> tuple[TrialRecord, TensorDict | None]:
-    """Run ``policy`` for up to ``max_steps`` in ``env`` from ``seed``.
+            ) -> tuple[TrialResult, TensorDict | None]:
+    """Run ``policy`` for up to ``max_steps`` in ``env`` from ``seed`` (online data
+    collection; evaluation goes through :func:`evaluate`, the one evaluator).
 
     Stops once every stage is reached (the stage is cumulative, later steps change
     nothing) or when the policy sets ``finished``. With ``record`` the frames come back
@@ -202,9 +105,11 @@ def rollout(env: Any, policy: Policy, max_steps: int, seed: int, record: bool = 
             pixels.append(td.get(keys.PIXELS))
             actions.append(action)
     unrec = bool(env.unrecoverable()) if hasattr(env, "unrecoverable") else False
-    rec = TrialRecord(trial=0, seed=int(seed), stage=max(stages), steps=steps,
-                      num_stages=num_stages, first_step=first, unrecoverable=unrec,
-                      wall_s=time.perf_counter() - start)
+    reached = max(stages)
+    rec = TrialResult(trial=0, seed=int(seed), stages_passed=reached,
+                      stage_ok=[i < reached for i in range(num_stages)], tries=[],
+                      steps=steps, unrecoverable=unrec, wall_s=time.perf_counter() - start,
+                      first_step=first)
     frames = None
     if record:
         n = len(pixels)
@@ -220,15 +125,55 @@ def rollout(env: Any, policy: Policy, max_steps: int, seed: int, record: bool = 
     return rec, frames
 
 
-def evaluate(policy: Policy, env: Any, seeds: Sequence[int], max_steps: int,
-             desc: str = "evaluate") -> list[TrialRecord]:
-    """``len(seeds)`` trials, no feedback, strict ground-truth stages."""
-    records = []
-    for i, seed in enumerate(tqdm(seeds, desc=desc, unit="trial", leave=False)):
-        rec, _ = rollout(env, policy, max_steps, seed)
-        rec.trial = i
-        records.append(rec)
-    return records
+class ReactiveStagePolicy:
+    """A method's ``Policy`` (frame -> action, no stages) as the evaluator's StagePolicy."""
+
+    stage_aware = False
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        return 0.0
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        with torch.no_grad():
+            return self.policy(TensorDict({keys.PIXELS: pixels}, batch_size=[])).detach()
+
+
+def protocol_config(cfg: Any, trials: int, seed_base: int) -> AlgorithmConfig:
+    """AVID's evaluation settings (α, K, attempt/reset steps, max tries) from
+    ``cfg.algorithm`` (defaults without one), with this run's trials and seeds."""
+    node = cfg_select(cfg, "algorithm", None)
+    kwargs: dict[str, Any] = {}
+    if node is not None:
+        kwargs = dict(OmegaConf.to_container(node, resolve=True) if isinstance(
+            node, DictConfig) else node)
+        kwargs.pop("_target_", None)
+    algo = algorithm_config(**kwargs)
+    algo.eval.trials, algo.eval.seed, algo.eval.videos = int(trials), int(seed_base), 0
+    algo.progress = False
+    return algo
+
+
+def evaluate(policy: Any, env: Any, cfg: Any, out_dir: Path, *, trials: int, seed_base: int,
+             max_steps: int, desc: str = "evaluate") -> list[TrialResult]:
+    """``trials`` feedback-free trials by the one evaluator on seeds ``seed_base + i``.
+
+    ``policy`` is a method's frame -> action ``Policy`` or a stage-aware ``StagePolicy``
+    (the pixel-space ablation's); ``env`` an AvidEnv-like TorchRL env.
+    """
+    from avid_rl.agent import SimRobot
+
+    stage_policy = policy if hasattr(policy, "prob") else ReactiveStagePolicy(policy)
+    result = evaluate_policy(SimRobot(env), stage_policy, protocol_config(cfg, trials,
+                                                                          seed_base),
+                             Path(out_dir) / "eval", desc=desc, max_steps=max_steps,
+                             task=str(cfg_select(cfg, "task.name", "task")))
+    return result.trials
 
 
 def collect_online(policy: Policy, env: Any, seeds: Sequence[int], max_steps: int
@@ -520,11 +465,12 @@ class MethodRunner:
             env = factory(seed)
             num_stages = int(env.num_stages)
             trained = self.train(cfg, datasets, out, translator=translator, env=env)
-            base = cfg_select(cfg, "algorithm.eval.seed", None)
-            records = evaluate(trained.policy, env, eval_seeds(seed, self.trials(cfg), base),
-                               self.max_steps(cfg), desc=f"evaluate {self.name}")
+            base = eval_seeds(seed, 1, cfg_select(cfg, "algorithm.eval.seed", None))[0]
+            records = evaluate(trained.policy, env, cfg, out, trials=self.trials(cfg),
+                               seed_base=base, max_steps=self.max_steps(cfg),
+                               desc=f"evaluate {self.name}")
             results = build_results(
-                **common, num_stages=num_stages, records=records, budget=trained.budget,
+                **common, num_stages=num_stages, trials=records, budget=trained.budget,
                 wall_time_s=time.perf_counter() - start, key_presses=trained.key_presses,
                 manual_interventions=trained.manual_interventions,
                 extra={**trained.extra, "translator": self.translator_label}
@@ -534,7 +480,7 @@ class MethodRunner:
             return results
         except Exception as err:
             results = build_results(
-                **common, num_stages=num_stages, records=[], budget=DataBudget(),
+                **common, num_stages=num_stages, trials=[], budget=DataBudget(),
                 status="failed", error=f"{type(err).__name__}: {err}",
                 wall_time_s=time.perf_counter() - start,
                 extra={"traceback": traceback.format_exc(limit=20)})

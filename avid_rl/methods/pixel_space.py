@@ -6,20 +6,18 @@ frames of stage ``i`` of the human demos; negatives: random robot frames). But t
 is an action-conditioned *pixel* predictor (a small conv encoder-decoder predicting the
 next frame from frame + action, trained on random robot data, as in deep visual
 foresight) and CEM optimises actions against ``log C_i`` of *predicted frames*. At
-evaluation the robot goes stage by stage: plan towards ``C_i`` for ``attempt_steps``
-steps; if ``C_i(frame) <= alpha`` afterwards, plan with ``C_{i-1}`` to reset and retry, up
-to ``max_attempts`` times. As in the paper the pixel model is not trained online.
+evaluation it runs AVID's own stage machine (the same α, K, attempt and reset steps, the
+same seeds: :func:`avid_rl.learning.evaluate.run_policy_trial`) as a
+:class:`PixelStagePolicy`. As in the paper the pixel model is not trained online.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -197,54 +195,30 @@ class PixelCEM:
         return mean.clamp(-1, 1)
 
 
-class StageWisePixelPolicy:
-    """Forward-reset stage machine of AVID's evaluation, with pixel-space CEM."""
+class PixelStagePolicy:
+    """The pixel-space ablation as the evaluator's StagePolicy: pixel classifiers score,
+    pixel CEM plans. The forward/reset stage machine is AVID's evaluation's own
+    (:func:`avid_rl.learning.evaluate.run_policy_trial`), with the same α, K and steps."""
 
-    def __init__(self, planner: PixelCEM, num_stages: int, alpha: float, max_attempts: int,
-                 attempt_steps: int, replan_every: int = 1) -> None:
-        self.planner, self.num_stages = planner, int(num_stages)
-        self.alpha = float(alpha)
-        self.max_attempts = None if max_attempts is None else int(max_attempts)
-        self.attempt_steps, self.replan_every = int(attempt_steps), max(1, int(replan_every))
-        self.log: list[dict[str, Any]] = []
+    stage_aware = True
+
+    def __init__(self, planner: PixelCEM, replan_every: int = 1) -> None:
+        self.planner, self.replan_every = planner, max(1, int(replan_every))
         self.reset()
 
     def reset(self) -> None:
-        self.stage, self.attempt, self.resetting = 1, 0, False
-        self.phase_step, self.finished = 0, False
         self._plan: torch.Tensor | None = None
         self._plan_t = 0
 
-    def _target(self) -> int:
-        return self.stage - 1 if self.resetting else self.stage
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        with torch.no_grad():
+            return float(self.planner.classifiers.prob(to_net(pixels), stage)[0])
 
-    def _end_phase(self, pixels: torch.Tensor) -> None:
-        if self.resetting:  # reset done: try the stage again
-            self.resetting, self.attempt = False, self.attempt + 1
-        else:
-            with torch.no_grad():
-                p = float(self.planner.classifiers.prob(to_net(pixels), self.stage)[0])
-            self.log.append({"stage": self.stage, "attempt": self.attempt, "prob": p})
-            if p > self.alpha:
-                self.stage, self.attempt = self.stage + 1, 0
-                self.finished = self.stage > self.num_stages
-            elif self.attempt + 1 >= self.max_attempts:
-                self.finished = True  # out of attempts: the trial ends here
-            else:
-                self.resetting = True
-        self.phase_step, self._plan = 0, None
-
-    def __call__(self, obs: TensorDictBase) -> torch.Tensor:
-        pixels = obs.get(keys.PIXELS)
-        if self.phase_step >= self.attempt_steps:
-            self._end_phase(pixels)
-        if self.finished:
-            return torch.zeros(4)
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
         if self._plan is None or self._plan_t >= min(self.replan_every, self._plan.shape[0]):
-            self._plan, self._plan_t = self.planner.plan(pixels, self._target()), 0
+            self._plan, self._plan_t = self.planner.plan(pixels, stage), 0
         action = self._plan[self._plan_t]
         self._plan_t += 1
-        self.phase_step += 1
         return action
 
 
@@ -255,42 +229,14 @@ class PixelSpaceRunner(MethodRunner):
 
     def __init__(self, dynamics_steps: int = 2000, classifier_steps: int = 1000,
                  batch_size: int = 32, lr: float = 1e-3, channels: int = 16, hidden: int = 64,
-                 augment_pad: int = 2, alpha: float = 0.8, max_attempts: int | None = None,
-                 attempt_steps: int | None = None, replan_every: int = 1,
+                 augment_pad: int = 2, replan_every: int = 1,
                  planner: Mapping[str, Any] | None = None, **common: Any) -> None:
         super().__init__(**common)
         self.dynamics_steps, self.classifier_steps = int(dynamics_steps), int(classifier_steps)
         self.batch_size, self.lr = int(batch_size), float(lr)
         self.channels, self.hidden, self.augment_pad = int(channels), int(hidden), int(augment_pad)
-        if not 0.0 < float(alpha) < 1.0:
-            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-        self.alpha = float(alpha)
-        self.max_attempts = None if max_attempts is None else int(max_attempts)
-        self.attempt_steps, self.replan_every = attempt_steps, int(replan_every)
+        self.replan_every = int(replan_every)
         self.planner_cfg = dict(planner or {})
-
-    def _attempt_steps(self, cfg: Any, num_stages: int) -> int:
-        if self.attempt_steps is not None:
-            return int(self.attempt_steps)
-        return math.ceil(int(cfg_select(cfg, "task.demo_steps", 60)) / max(1, num_stages))
-
-    def attempts(self, cfg: Any) -> int:
-        """Forward attempts per stage: as set, else AVID's evaluation setting
-        (``algorithm.eval.max_tries``, else ``algorithm.K``), else 3."""
-        k = self.max_attempts
-        if k is None:
-            k = cfg_select(cfg, "algorithm.eval.max_tries", None) or cfg_select(
-                cfg, "algorithm.K", None) or 3
-        if int(k) < 1:
-            raise ValueError(f"max_attempts must be >= 1, got {k}")
-        return int(k)
-
-    def max_steps(self, cfg: Any) -> int:
-        """Unless set: room for every stage's K forward attempts and resets."""
-        if self.eval_cfg.get("max_steps") is not None:
-            return int(self.eval_cfg["max_steps"])
-        S = int(cfg_select(cfg, "task.num_stages", 1))
-        return S * self.attempts(cfg) * 2 * self._attempt_steps(cfg, S)
 
     def train(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: Path, *,
               translator: Translator | None, env: Any) -> Trained:
@@ -313,15 +259,11 @@ class PixelSpaceRunner(MethodRunner):
                                      lr=self.lr, augment_pad=self.augment_pad, seed=seed + 1)
         save_checkpoint({"dynamics": dyn.state_dict(), "classifiers": clf.state_dict()},
                         out_dir / "pixel_space.pt")
-        attempt_steps = self._attempt_steps(cfg, num_stages)
         planner = PixelCEM(dyn, clf, seed=seed, **self.planner_cfg)
-        policy = StageWisePixelPolicy(planner, num_stages, self.alpha, self.attempts(cfg),
-                                      int(attempt_steps), self.replan_every)
+        policy = PixelStagePolicy(planner, self.replan_every)
         pretraining = len(random)
         if translator is not None and "human_random" in datasets:
             pretraining += len(datasets["human_random"])
         return Trained(policy, DataBudget(demo=len(human), pretraining=pretraining, online=0),
                        extra={"dynamics_loss": dyn_losses[-1] if dyn_losses else None,
-                              "classifier_loss": clf_losses[-1] if clf_losses else None,
-                              "attempt_steps": int(attempt_steps), "alpha": self.alpha,
-                              "max_attempts": self.attempts(cfg)})
+                              "classifier_loss": clf_losses[-1] if clf_losses else None})

@@ -1,14 +1,13 @@
 # Pixel-space ablation (deep visual foresight): action-conditioned next-frame predictor on
 # random robot data, per-stage pixel classifiers from translated instruction frames, CEM in
-# pixel space, stage-wise forward/reset with threshold alpha and K attempts. Not trained
-# online (as in the paper). Table I: stage-aware, human obs.
+# pixel space, evaluated by AVID's own stage machine (algorithm.alpha, K, attempt_steps,
+# eval.max_tries). Not trained online (as in the paper). Table I: stage-aware, human obs.
 name: pixel_space
 _target_: avid_rl.methods.pixel_space.PixelSpaceRunner
 assumptions: {stage_aware: true, human_obs: true, robot_obs: false, robot_actions: false}
 preset_sizes:
-  smoke: {dynamics_steps: 3, classifier_steps: 3, batch_size: 8, attempt_steps: 3,
-          max_attempts: 1, num_candidates: 8, num_elites: 2, iterations: 1, horizon: 2,
-          replan_every: 2, eval_trials: 2, eval_steps: 8}
+  smoke: {dynamics_steps: 3, classifier_steps: 3, batch_size: 8, num_candidates: 8,
+          num_elites: 2, iterations: 1, horizon: 2, replan_every: 2, eval_trials: 2}
   quick: {dynamics_steps: 800, classifier_steps: 400, num_candidates: 32, num_elites: 4,
           iterations: 2, horizon: 4, replan_every: 10}
   paper: {dynamics_steps: 5000, classifier_steps: 2000, num_candidates: 200, num_elites: 20}
@@ -19,11 +18,6 @@ lr: 1.0e-3
 channels: 16
 hidden: 64
 augment_pad: 2
-# AVID's alpha and K (paper: 0.8 and 3), shared with the algorithm config when it has them
-alpha: ${oc.select:algorithm.alpha,0.8}
-# null: algorithm.eval.max_tries (AVID's evaluation), else algorithm.K, else 3
-max_attempts: ${oc.select:method.preset_sizes.${preset.name}.max_attempts,null}
-attempt_steps: ${oc.select:method.preset_sizes.${preset.name}.attempt_steps,${oc.select:algorithm.attempt_steps,null}}  # null: demo_steps / S
 replan_every: ${oc.select:method.preset_sizes.${preset.name}.replan_every,5}  # pixel MPC is expensive
 planner:
   horizon: ${oc.select:method.preset_sizes.${preset.name}.horizon,5}
@@ -34,6 +28,4 @@ planner:
   min_std: 0.05
   reward_on: last   # last | all
 eval:
-  # stage-wise with resets needs a longer horizon: S * K * 2 * attempt_steps by default
   trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
-  max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}
