@@ -3,10 +3,10 @@
 _target_: avid_rl.planners.LatentCEM
 _partial_: true
 action_dim: 4
-horizon: 10
-num_candidates: 1000
-num_elites: 100
-iterations: 5
+horizon: ${search.horizon}
+num_candidates: ${search.num_candidates}
+num_elites: ${search.num_elites}
+iterations: ${search.iterations}
 init_std: 1.0
 min_std: 0.05
 warm_start: true

@@ -2,7 +2,7 @@
 _target_: avid_rl.planners.TorchRLCEM
 _partial_: true
 action_dim: 4
-horizon: 10
-num_candidates: 1000
-num_elites: 100
-iterations: 5
+horizon: ${search.horizon}
+num_candidates: ${search.num_candidates}
+num_elites: ${search.num_elites}
+iterations: ${search.iterations}

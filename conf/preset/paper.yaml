@@ -12,7 +12,7 @@ translator:
   train: {epochs: 40, decay_start: 20, steps_per_epoch: null, batch_size: 8}
 world_model:
   train: {steps: 20000, batch_size: 32, seq_len: 10}
-planner: {num_candidates: 1000, num_elites: 100, iterations: 5, horizon: 10}
+search: {num_candidates: 1000, num_elites: 100, iterations: 5, horizon: 10}
 algorithm:
   alpha: 0.8
   K: 3

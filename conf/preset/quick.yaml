@@ -11,7 +11,7 @@ translator:
   train: {epochs: 6, decay_start: 3, steps_per_epoch: 80, batch_size: 8}
 world_model:
   train: {steps: 800, batch_size: 12, seq_len: 8, image_every: 400, checkpoint_every: 200}
-planner:              # the RL loop re-plans every step: a lighter CEM than the benchmark's
+search:               # the RL loop re-plans every step: a lighter CEM than the benchmark's
   num_candidates: 300
   num_elites: 30
   iterations: 3

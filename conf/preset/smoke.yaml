@@ -16,7 +16,7 @@ world_model:
 classifier:
   build: {hidden: [16], steps: 30}
   train: {steps: 30}
-planner:
+search:
   num_candidates: 32
   num_elites: 4
   iterations: 2
