@@ -216,7 +216,7 @@ def encode(world_model: torch.nn.Module, pixels: torch.Tensor, batch: int = 256)
 
 
 def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[int, torch.Tensor],
-                      world_model: torch.nn.Module) -> dict[str, Any]:
+                      world_model: torch.nn.Module, translator: Any = None) -> dict[str, Any]:
     """Fit C_0..C_S: instruction images positive, all other robot images negative.
 
     Also scores each classifier against the simulator's own labels on the random robot
@@ -230,6 +230,13 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
         classifiers = build_classifiers(cfg)
         for stage, images in instructions.items():
             classifiers.add_positives(stage, images)
+        margin = OmegaConf.select(cfg, "classifier.train.demo_negatives", default=None)
+        if margin is not None and translator is not None:
+            from avid_rl.translation import demo_negatives
+
+            demos = load_dataset(data, "human_demos").frames.to_tensordict()
+            for stage, images in demo_negatives(demos, translator, int(margin)).items():
+                classifiers.add_negatives(stage, images)
         robot = load_dataset(data, "robot_random").frames
         pixels = robot.get(keys.PIXELS).contiguous()
         classifiers.fit(encode=lambda px: encode(world_model, px),
@@ -356,7 +363,7 @@ def _trained_components(cfg: DictConfig) -> tuple[dict[str, Any], Any, Any, Any]
     instr = instructions_phase(cfg, data, translator)
     wm = world_model_phase(cfg, data)
     world_model = load_world_model(wm["model"])
-    cl = classifiers_phase(cfg, data, load_instructions(instr), world_model)
+    cl = classifiers_phase(cfg, data, load_instructions(instr), world_model, translator)
     classifiers = build_classifiers(cfg)
     classifiers.load_state_dict(torch.load(cl["path"], weights_only=True))
     return {"data": data, "instructions": instr, "world_model": wm, "classifiers": cl}, \

@@ -336,3 +336,20 @@ def test_oracle_translator_renders_paired_states_lazily(monkeypatch) -> None:
     assert bound(frames[keys.PIXELS]).shape == (12, H, H, 3)
     with pytest.raises(KeyError, match="paired_state"):
         OracleTranslator("coffee").translate_frames(frames.exclude(PAIRED_STATE))
+
+
+def test_demo_negatives_are_frames_before_each_stage_boundary() -> None:
+    from avid_rl.translation import IdentityTranslator, demo_negatives
+
+    n = 10  # one demo: instruction 0 at t=0, stage 1 at t=4, stage 2 at t=9
+    instr = torch.full((n,), -1)
+    instr[0], instr[4], instr[9] = 0, 1, 2
+    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
+    frames = TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
+                         keys.EPISODE: torch.zeros(n, dtype=torch.int64),
+                         keys.STEP: torch.arange(n)}, batch_size=[n])
+    neg = demo_negatives(frames, IdentityTranslator(), margin=2)
+    t = {s: v[:, 0, 0, 0].tolist() for s, v in neg.items()}
+    assert t == {0: [4, 5, 6, 7, 8, 9], 1: [0, 1, 2], 2: [0, 1, 2, 3, 4, 5, 6, 7]}
+    with pytest.raises(ValueError, match="margin"):
+        demo_negatives(frames, IdentityTranslator(), margin=-1)

@@ -2,7 +2,11 @@
 identity/oracle translators, instruction images and the fidelity metric."""
 
 from avid_rl.translation.fidelity import fidelity_report, l1_error, psnr
-from avid_rl.translation.instructions import instruction_images, save_instruction_figure
+from avid_rl.translation.instructions import (
+    demo_negatives,
+    instruction_images,
+    save_instruction_figure,
+)
 from avid_rl.translation.networks import CycleGAN, PatchDiscriminator, ResnetGenerator
 from avid_rl.translation.train import NonFiniteLossError, load_translator, train_cyclegan
 from avid_rl.translation.transform import CycleGANTranslate
@@ -27,6 +31,7 @@ __all__ = [
     "apply_translator",
     "build_translator",
     "fidelity_report",
+    "demo_negatives",
     "instruction_images",
     "l1_error",
     "load_translator",

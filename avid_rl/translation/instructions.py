@@ -112,3 +112,38 @@ def save_instruction_figure(frames: TensorDictBase, translate: Callable,
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
+                   ) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [m_i, H, W, 3]}``: translated demo frames on which stage ``i`` is *not*
+    done yet, negatives for C_i that share the translation's look.
+
+    For stage ``i >= 1``: every frame of a demo at least ``margin`` steps before its stage-i
+    instruction frame; for stage 0 (the initial state): the frames from the stage-1
+    instruction frame on. Without them the classifiers can separate "translated" from
+    "real" instead of "done" from "not done" (AVID §IV-A's concern, in the other direction).
+    """
+    _check_frames(frames)
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
+    picks: dict[int, list[torch.Tensor]] = {}
+    for ep in torch.unique(episode).tolist():
+        idx = torch.nonzero(episode == ep).flatten()
+        t = step[idx] if step is not None else torch.arange(idx.numel())
+        marks = {int(instr[j]): int(t[k]) for k, j in enumerate(idx.tolist()) if instr[j] >= 0}
+        for stage, t_stage in marks.items():
+            if stage == 0:
+                sel = t >= marks.get(1, t_stage + 1)
+            else:
+                sel = t <= t_stage - margin
+            if sel.any():
+                picks.setdefault(stage, []).append(idx[sel])
+    if not picks:
+        return {}
+    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
+    translated = apply_translator(translate, frames[chosen].to_tensordict())
+    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
+            for s in sorted(picks)}

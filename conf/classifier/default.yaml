@@ -14,3 +14,7 @@ build:
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
   threshold: 0.5               # decision threshold for accuracy / precision-recall reports
+  # Translated demo frames before each stage boundary (this many steps before it) as
+  # negatives for C_i, so C_i cannot tell "translated" from "real" instead of "done" from
+  # "not done"; null = only the paper's negatives (robot images). docs/diagnose.md.
+  demo_negatives: null
