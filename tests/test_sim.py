@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from avid_rl.sim import TASK_NAMES, make_composer_env, settings_for
+from avid_rl.sim.arena import project_points
 from avid_rl.sim.paired import render_paired
 from avid_rl.sim.scripted import ScriptedController, run_demo
 
@@ -170,3 +171,77 @@ def test_pixels_rendered_once_per_control_step():
     for _ in range(3):
         env.step(np.zeros(4, np.float32))
     assert len(calls) - after_reset == 3, f"{len(calls) - after_reset} renders for 3 steps"
+
+
+# --- camera framing -------------------------------------------------------------------
+# Smallest projected cup width (px at 64x64) over the reset states of every setting; the
+# old shared camera gave 3.6-4.2 px. 8 px does not fit with the props where they are: the
+# tightest framing that keeps every predicate object in view gives about 5.4 / 6.2 px
+# (docs/sim.md "Camera framing").
+MIN_CUP_PX = {"coffee": 5.2, "cup_retrieval": 6.0}
+HAND_GEOMS = {"robot": ("sawyer/finger_left_pad", "sawyer/finger_right_pad"),
+              "human": ("human/palm", "human/finger0_geom", "human/finger3_geom",
+                        "human/thumb_geom")}
+
+
+def _cup_outline(physics) -> np.ndarray:
+    """Points round the top and bottom rims of the cup's body cylinder (world)."""
+    gid = physics.model.name2id("cup/cup_body", "geom")
+    radius, half = physics.model.geom_size[gid, :2]
+    angle = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    rim = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros_like(angle)], 1)
+    local = np.concatenate([rim + [0, 0, -half], rim + [0, 0, half]])
+    return physics.data.geom_xpos[gid] + local @ physics.data.geom_xmat[gid].reshape(3, 3).T
+
+
+def _predicate_points(env, embodiment: str) -> dict[str, np.ndarray]:
+    physics, task = env.physics, env.task
+    hand = [physics.data.geom_xpos[physics.model.name2id(n, "geom")]
+            for n in HAND_GEOMS[embodiment]]
+    points = {"cup": _cup_outline(physics),
+              "gripper/hand": np.stack([task.embodiment.ee_pos(physics), *hand])}
+    if task.machine is not None:
+        points["button"] = task.machine.button_top(physics)[None]
+        points["slot"] = task.machine.slot_pos(physics)[None]
+    if task.cabinet is not None:
+        points["handle"] = task.cabinet.handle_pos(physics)[None]
+        points["cabinet top"] = task.cabinet.top_pos(physics)[None]
+    return points
+
+
+@pytest.mark.parametrize("task,embodiment", COMBOS)
+def test_camera_frames_every_predicate_object(task, embodiment):
+    size = 64
+    for setting in settings_for(task):
+        env = make_composer_env(task, embodiment, setting=setting, random_state=11)
+        camera = env.task.root_entity.camera
+        for _ in range(3):
+            env.reset()
+            points = _predicate_points(env, embodiment)
+            for name, pts in points.items():
+                uv = project_points(env.physics, camera, pts, size)
+                assert np.all((uv >= 0) & (uv <= size)), (
+                    f"{setting}: {name} projects outside the {size}x{size} image: "
+                    f"{uv.min(0).round(1)}..{uv.max(0).round(1)}")
+            cup_u = project_points(env.physics, camera, points["cup"], size)[:, 0]
+            width = cup_u.max() - cup_u.min()
+            assert width >= MIN_CUP_PX[task], f"{setting}: cup only {width:.1f} px wide"
+
+
+def test_projection_matches_the_renderer():
+    """The projected cup centre lands on a cup pixel of a segmentation render."""
+    import mujoco
+
+    env = make_composer_env("coffee", "robot", random_state=4)
+    env.reset()
+    physics, camera = env.physics, env.task.root_entity.camera
+    gid = physics.model.name2id("cup/cup_body", "geom")
+    u, v = project_points(physics, camera, physics.data.geom_xpos[gid], 64)[0]
+    renderer = mujoco.Renderer(physics.model.ptr, 64, 64)
+    try:
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(physics.data.ptr, camera=int(physics.bind(camera).element_id))
+        seg = renderer.render()
+    finally:
+        renderer.close()
+    assert seg[int(v), int(u), 0] == gid and seg[int(v), int(u), 1] == mujoco.mjtObj.mjOBJ_GEOM

@@ -1,20 +1,44 @@
 """The lab arena: floor, table, lights and the one fixed camera.
 
-The table surface is the plane z = 0; the robot stands behind the table (+y) and the
-camera looks at the workspace from the front (-y), slightly above, so arm, gripper, cup,
-coffee machine and drawer all show at 64x64. Shadows are off by default: on a CPU
-(Mesa llvmpipe) a shadow map costs many times the whole frame.
+The table surface is the plane z = 0; the robot (or the person) stands behind the table
+(+y) and the camera looks at the workspace from the front (-y) and above. Each task frames
+the camera on its own props (``CAMERA_FRAMINGS``; the tasks never share a scene): one
+framing for both would have to span cabinet and machine, about 0.7 m of table, and leave
+the cup under 5 px wide at 64x64. A framing is the tightest that
+keeps every object a stage predicate needs inside the image with a pixel to spare (cup
+start ranges, machine with slot and button, cabinet with its top and the drawer fully
+open, gripper at the start heights and over the button); ``project_points`` checks it.
+Shadows are off by default: on a CPU (Mesa llvmpipe) a shadow map costs many times the
+whole frame.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from dm_control import composer, mjcf
 
 TABLE_HALF = (0.62, 0.42)
 TABLE_CENTRE_Y = 0.1
-CAMERA_POS = (0.0, -0.75, 1.1)
-CAMERA_TARGET = (0.0, 0.16, 0.2)
+
+
+class CameraFraming(NamedTuple):
+    """Camera position, the point it looks at (world, m) and vertical field of view (deg)."""
+
+    pos: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy: float
+
+
+# Both look 50 deg down from straight in front (no yaw, no roll) with fovy 30: a longer
+# lens from further back keeps near and far objects at similar scale. Found by maximising
+# the cup's smallest projected width subject to the objects above staying a pixel inside.
+COFFEE_CAMERA = CameraFraming(pos=(0.105, -0.754, 1.116), target=(0.105, 0.099, 0.1),
+                              fovy=30.0)
+CUP_RETRIEVAL_CAMERA = CameraFraming(pos=(-0.06, -0.69, 1.009), target=(-0.06, 0.073, 0.1),
+                                     fovy=30.0)
+CAMERA_FRAMINGS = {"coffee": COFFEE_CAMERA, "cup_retrieval": CUP_RETRIEVAL_CAMERA}
 
 
 def look_at_xyaxes(pos, target) -> list[float]:
@@ -27,10 +51,32 @@ def look_at_xyaxes(pos, target) -> list[float]:
     return [*x_axis.tolist(), *y_axis.tolist()]
 
 
-class LabArena(composer.Arena):
-    """Floor, table, two lights and the ``front`` camera."""
+def project_points(physics, camera, points, image_size: int) -> np.ndarray:
+    """Pixel coordinates (u right, v down; (N, 2)) of world ``points`` seen by ``camera``.
 
-    def _build(self, name: str = "lab", shadows: bool = False, fovy: float = 45.0) -> None:
+    Uses the compiled camera's pose (``xpos``/``xmat``) and ``fovy`` the way MuJoCo's
+    renderer does (square image, pixel centres at +0.5), so tests and benchmarks can check
+    what is in frame without rendering. Points behind the camera come back as NaN.
+    """
+    cam = physics.bind(camera)
+    pos = np.asarray(cam.xpos, dtype=np.float64)
+    mat = np.asarray(cam.xmat, dtype=np.float64).reshape(3, 3)  # columns: right, up, back
+    local = (np.atleast_2d(np.asarray(points, dtype=np.float64)) - pos) @ mat
+    depth = -local[:, 2]
+    focal = image_size / 2 / np.tan(np.deg2rad(float(cam.fovy)) / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = image_size / 2 + focal * local[:, 0] / depth
+        v = image_size / 2 - focal * local[:, 1] / depth
+    uv = np.stack([u, v], axis=1)
+    uv[depth <= 0] = np.nan
+    return uv
+
+
+class LabArena(composer.Arena):
+    """Floor, table, two lights and the ``front`` camera placed by ``framing``."""
+
+    def _build(self, name: str = "lab", shadows: bool = False,
+               framing: CameraFraming = COFFEE_CAMERA) -> None:
         super()._build(name=name)
         root = self._mjcf_root
         root.compiler.angle = "radian"
@@ -59,10 +105,13 @@ class LabArena(composer.Arena):
         root.worldbody.add("geom", name="backdrop", type="box", size=[2.0, 0.01, 1.2],
                            pos=[0, 1.2, 0.3], rgba=[0.62, 0.66, 0.72, 1], contype=0,
                            conaffinity=0)
-        self._camera = root.worldbody.add("camera", name="front", pos=list(CAMERA_POS),
-                                          xyaxes=look_at_xyaxes(CAMERA_POS, CAMERA_TARGET),
-                                          fovy=fovy)
+        self.framing = CameraFraming(*framing)
+        self._camera = root.worldbody.add(
+            "camera", name="front", pos=list(self.framing.pos),
+            xyaxes=look_at_xyaxes(self.framing.pos, self.framing.target),
+            fovy=float(self.framing.fovy))
 
     @property
     def camera(self) -> mjcf.Element:
+        """The ``front`` camera element (bind it to read its compiled pose)."""
         return self._camera

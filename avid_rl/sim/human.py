@@ -4,11 +4,15 @@ The arm is driven by the same 4-D action as the robot: (dx, dy, dz) moves the ha
 grasp point with a velocity, grip > 0 curls the fingers. Poses are written straight into
 ``qpos`` every physics substep (each segment rides three slide joints and a ball joint
 under a static frame, gravity-compensated and collision-free), so the arm never fights the
-physics: the shoulder sits at a fixed offset up, right and towards the camera from the
-hand, the elbow comes from two-link IK with the elbow pointing outwards and down, and the
-upper arm continues past the shoulder out of the frame, so it reads as a person reaching
-in from the right. What the hand grasps it carries kinematically (see ``tasks.py``).
-Skin tone and sleeve colour are re-drawn per episode via ``randomize_look``.
+physics. AVID translates by recolouring, not by moving limbs, so the arm copies the
+Sawyer's layout: the shoulder sits behind the table where the Sawyer's shoulder is, the
+elbow comes from two-link IK and points up (as the Sawyer's elbow does) and the hand points
+steeply down, like the gripper. The segments are longer and thicker than an adult's, so
+the arm reaches everything the tasks use from the robot's shoulder and covers about as many
+pixels as the Sawyer for the same hand position; past its reach (far workspace corners)
+the shoulder leans in along the reach instead of the arm coming apart. What the hand
+grasps it carries kinematically (see ``embodiments.py``). Skin tone, sleeve colour and the
+shoulder's exact spot are re-drawn per episode via ``randomize_look``.
 """
 
 from __future__ import annotations
@@ -17,12 +21,15 @@ import mujoco
 import numpy as np
 from dm_control import composer, mjcf
 
-UPPER_ARM = 0.31
-FOREARM = 0.29
-SHOULDER_OFFSET = np.array([0.42, -0.1, 0.3])  # shoulder relative to the grasp point
-ELBOW_POLE = np.array([0.6, -0.3, -1.0])
+UPPER_ARM = 0.42
+FOREARM = 0.40
+# Sawyer joint j1 (its shoulder) is at about (0.03, 0.53, 0.20), j2 at (0.15, 0.45, 0.30)
+SHOULDER_POS = np.array([0.04, 0.52, 0.28])  # world; jittered +-3 cm per episode
+SHOULDER_JITTER = 0.03
+ELBOW_POLE = np.array([-0.9, 0.0, 1.0])  # elbow up and out to the person's right (-x)
+MAX_STRETCH = 0.97  # shoulder->wrist at most this fraction of the arm; beyond, lean in
 EE_IN_HAND = np.array([0.085, 0.0, -0.03])  # grasp point in the hand frame (x forward)
-HAND_PITCH = 0.55  # rad the hand points below the shoulder->hand direction
+HAND_PITCH = 1.05  # rad the hand points below the horizontal shoulder->hand heading
 GRIP_RATE = 8.0  # finger closure units per second
 
 SKIN_LIGHT = np.array([0.96, 0.80, 0.69])
@@ -73,18 +80,21 @@ class HumanArm(composer.Entity):
         self._sleeve_geoms = []
         upper = root.worldbody.add("body", name="upper_arm", gravcomp=1)
         self._seg_joints["upper_arm"] = _free_like(upper, "upper_arm")
-        # z runs shoulder -> elbow; the sleeve continues past the shoulder off-screen.
+        # z runs shoulder -> elbow; a rounded shoulder closes the sleeve behind the table.
         self._sleeve_geoms.append(upper.add(
-            "geom", name="sleeve_upper", type="capsule", size=[0.048],
-            fromto=[0, 0, -0.25, 0, 0, UPPER_ARM], rgba=[0.2, 0.3, 0.7, 1]))
+            "geom", name="sleeve_upper", type="capsule", size=[0.06],
+            fromto=[0, 0, -0.04, 0, 0, UPPER_ARM], rgba=[0.2, 0.3, 0.7, 1]))
+        self._sleeve_geoms.append(upper.add(
+            "geom", name="shoulder", type="sphere", size=[0.07], pos=[0, 0, -0.03],
+            rgba=[0.2, 0.3, 0.7, 1]))
         fore = root.worldbody.add("body", name="forearm", gravcomp=1)
         self._seg_joints["forearm"] = _free_like(fore, "forearm")
         self._sleeve_geoms.append(fore.add(
-            "geom", name="sleeve_cuff", type="capsule", size=[0.044],
-            fromto=[0, 0, 0, 0, 0, FOREARM * 0.45], rgba=[0.2, 0.3, 0.7, 1]))
+            "geom", name="sleeve_cuff", type="capsule", size=[0.055],
+            fromto=[0, 0, 0, 0, 0, FOREARM * 0.6], rgba=[0.2, 0.3, 0.7, 1]))
         self._skin_geoms.append(fore.add(
-            "geom", name="forearm_skin", type="capsule", size=[0.035],
-            fromto=[0, 0, FOREARM * 0.4, 0, 0, FOREARM], rgba=[0.9, 0.7, 0.6, 1]))
+            "geom", name="forearm_skin", type="capsule", size=[0.045],
+            fromto=[0, 0, FOREARM * 0.55, 0, 0, FOREARM], rgba=[0.9, 0.7, 0.6, 1]))
         hand = root.worldbody.add("body", name="hand", gravcomp=1)
         self._seg_joints["hand"] = _free_like(hand, "hand")
         # hand frame: x forward (fingers), y to the thumb side, z the back of the hand
@@ -108,7 +118,7 @@ class HumanArm(composer.Entity):
             fromto=[0, 0, 0, 0.05, 0, -0.01], rgba=[0.9, 0.7, 0.6, 1]))
         self._ee = hand.add("site", name="ee", pos=EE_IN_HAND.tolist(), size=[0.006],
                             rgba=[0, 0, 0, 0])
-        self.shoulder_offset = SHOULDER_OFFSET.copy()
+        self.shoulder = SHOULDER_POS.copy()
 
     @property
     def mjcf_model(self) -> mjcf.RootElement:
@@ -120,14 +130,15 @@ class HumanArm(composer.Entity):
 
     def randomize_look(self, physics, random_state: np.random.RandomState,
                        skin_range=(0.0, 1.0)) -> None:
-        """Draw a skin tone (between light and dark, within ``skin_range``) and a sleeve."""
+        """Draw a skin tone (light..dark, within ``skin_range``), a sleeve and the shoulder."""
         t = random_state.uniform(*skin_range)
         skin = (1 - t) * SKIN_LIGHT + t * SKIN_DARK
         sleeve = SLEEVE_COLOURS[random_state.randint(len(SLEEVE_COLOURS))]
         sleeve = np.clip(sleeve + random_state.uniform(-0.06, 0.06, 3), 0, 1)
         physics.bind(self._skin_geoms).rgba = np.append(skin, 1.0)
         physics.bind(self._sleeve_geoms).rgba = np.append(sleeve, 1.0)
-        self.shoulder_offset = SHOULDER_OFFSET + random_state.uniform(-0.03, 0.03, 3)
+        self.shoulder = SHOULDER_POS + random_state.uniform(-SHOULDER_JITTER, SHOULDER_JITTER,
+                                                            3)
 
     def _set_segment(self, physics, name: str, pos: np.ndarray, mat: np.ndarray) -> None:
         joints = physics.bind(self._seg_joints[name])
@@ -147,15 +158,28 @@ class HumanArm(composer.Entity):
         return cache[1][name]
 
     def hand_frame(self, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Shoulder position and hand rotation for a grasp point at ``ee``."""
-        shoulder = ee + self.shoulder_offset
-        reach = ee - shoulder
-        horiz = np.array([reach[0], reach[1], 0.0])
-        horiz /= max(np.linalg.norm(horiz), 1e-6)
+        """Shoulder position and hand rotation for a grasp point at ``ee``.
+
+        The hand heads away from the shoulder (horizontally) and pitches ``HAND_PITCH``
+        down; the grasp point then fixes the wrist. A wrist beyond ``MAX_STRETCH`` of the
+        arm's length pulls the shoulder towards it along the same heading (a lean), so the
+        hand still lands exactly on ``ee``.
+        """
+        ee = np.asarray(ee, dtype=np.float64)
+        shoulder = np.array(self.shoulder, dtype=np.float64)
+        horiz = np.array([ee[0] - shoulder[0], ee[1] - shoulder[1], 0.0])
+        if np.linalg.norm(horiz) < 1e-6:
+            horiz = np.array([0.0, -1.0, 0.0])  # straight below the shoulder: face the camera
+        horiz /= np.linalg.norm(horiz)
         fwd = np.cos(HAND_PITCH) * horiz + np.array([0, 0, -np.sin(HAND_PITCH)])
         up = np.array([0.0, 0.0, 1.0]) - fwd[2] * fwd
         up /= np.linalg.norm(up)
         rot = np.column_stack([fwd, np.cross(up, fwd), up])
+        wrist = ee - rot @ EE_IN_HAND
+        reach = wrist - shoulder
+        longest = MAX_STRETCH * (UPPER_ARM + FOREARM)
+        if np.linalg.norm(reach) > longest:
+            shoulder = wrist - reach / np.linalg.norm(reach) * longest
         return shoulder, rot
 
     def set_pose(self, physics, ee, closure: float) -> None:

@@ -17,7 +17,7 @@ from dm_control import composer
 from dm_control.composer.observation import observable
 from dm_env import specs
 
-from avid_rl.sim.arena import TABLE_CENTRE_Y, TABLE_HALF, LabArena
+from avid_rl.sim.arena import CAMERA_FRAMINGS, TABLE_CENTRE_Y, TABLE_HALF, LabArena
 from avid_rl.sim.embodiments import Embodiment, HumanEmbodiment, RobotEmbodiment
 from avid_rl.sim.props import CUP_RADIUS, CoffeeMachine, Cup, DrawerCabinet
 
@@ -117,7 +117,7 @@ class AvidTask(composer.Task):
         self.image_size = int(image_size)
         self.workspace_low, self.workspace_high = low, high
         self.stage = 0
-        self._arena = LabArena(shadows=shadows)
+        self._arena = LabArena(shadows=shadows, framing=CAMERA_FRAMINGS[self.NAME])
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
         self.embodiment: Embodiment = cls(low, high, max_speed)
