@@ -4,13 +4,14 @@ preset:
   name: quick
 data:
   human_demos: {episodes: 10}
-  human_random: {episodes: 5, steps: 30}
-  robot_random: {episodes: 60, steps: 30}
+  # random data at the paper's size (coffee ~8,100 robot frames; about a minute to collect)
+  human_random: {episodes: "${task.budget.human_random_episodes}", steps: 30}
+  robot_random: {episodes: "${task.budget.robot_random_episodes}", steps: 30}
   robot_demos: {episodes: 10}
 translator:
   train: {epochs: 6, decay_start: 3, steps_per_epoch: 80, batch_size: 8}
 world_model:
-  train: {steps: 800, batch_size: 12, seq_len: 8, image_every: 400, checkpoint_every: 200}
+  train: {steps: 1500, batch_size: 12, seq_len: 8, image_every: 400, checkpoint_every: 200}
 search:               # the RL loop re-plans every step: a lighter CEM than the benchmark's
   num_candidates: 300
   num_elites: 30
