@@ -357,6 +357,7 @@ def write_ladder(rows: list[dict[str, Any]], out: Path, task: str) -> dict[str, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = sorted(rows, key=lambda r: RUNGS.index(r["rung"]))  # table order = ladder order
     S = max(len(r["rates"]) for r in rows)
     paths = {name: out / f"ladder.{name}" for name in ("md", "csv", "json", "png")}
     with paths["csv"].open("w", newline="") as f:
