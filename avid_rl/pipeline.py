@@ -52,8 +52,12 @@ def _resolved(cfg: DictConfig, sections: Sequence[str]) -> dict[str, Any]:
 
 
 def phase_key(cfg: DictConfig, sections: Sequence[str]) -> str:
-    """A short stable hash of the config ``sections`` a phase's output depends on."""
-    blob = json.dumps(_resolved(cfg, sections), sort_keys=True, default=str)
+    """A short stable hash of the config ``sections`` a phase's output depends on, and of
+    the lab's version (every phase is downstream of data recorded in the lab)."""
+    from avid_rl.sim import SIM_VERSION
+
+    blob = json.dumps({**_resolved(cfg, sections), "sim_version": SIM_VERSION},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 

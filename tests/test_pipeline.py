@@ -55,3 +55,12 @@ def test_phase_keys_follow_their_inputs(tmp_path: Path) -> None:
 def test_unknown_job_is_named(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="teleport"):
         run_job(smoke_cfg(tmp_path, "job=teleport"))
+
+
+def test_phase_keys_change_with_the_lab_version(tmp_path: Path, monkeypatch) -> None:
+    import avid_rl.sim
+
+    cfg = smoke_cfg(tmp_path)
+    before = phase_key(cfg, PHASE_INPUTS["collect"])
+    monkeypatch.setattr(avid_rl.sim, "SIM_VERSION", avid_rl.sim.SIM_VERSION + 1)
+    assert phase_key(cfg, PHASE_INPUTS["collect"]) != before  # old recordings not reused

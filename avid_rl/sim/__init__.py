@@ -12,6 +12,11 @@ import os
 # context is made, so it is set before any rendering; export it to override.
 os.environ.setdefault("LP_NUM_THREADS", "0")
 
+# Bump whenever what the lab renders or simulates changes (camera, arm, props, physics):
+# every cached phase's key includes it, so data recorded in an older lab is never reused.
+# 1: the first lab; 2: per-task camera framing, human arm from the robot's side.
+SIM_VERSION = 2
+
 import avid_rl  # noqa: E402,F401  (sets MUJOCO_GL and the torch-before-dm_control order)
 from avid_rl.sim.tasks import (  # noqa: E402
     DEFAULT_WORKSPACE_HIGH,
@@ -26,6 +31,7 @@ from avid_rl.sim.tasks import (  # noqa: E402
 )
 
 __all__ = [
+    "SIM_VERSION",
     "DEFAULT_WORKSPACE_HIGH",
     "DEFAULT_WORKSPACE_LOW",
     "EMBODIMENTS",
