@@ -112,7 +112,13 @@ class LatentModel(torch.nn.Module):
         self.world_model = world_model
         self.train_cfg = dict(train_cfg)
         self.out_dir = Path(out_dir)
-        self.fits = 0
+        self.fits = 0  # seeds each retraining: kept in the state dict for exact resume
+
+    def get_extra_state(self) -> dict[str, int]:
+        return {"fits": self.fits}
+
+    def set_extra_state(self, state: dict[str, int]) -> None:
+        self.fits = int(state.get("fits", 0))
 
     @torch.no_grad()
     def encode(self, pixels: torch.Tensor) -> torch.Tensor:
@@ -150,6 +156,13 @@ class LatentPlanner:
 
     def reset(self) -> None:
         self.planner.reset()
+
+    def rng_state(self) -> torch.Tensor | None:
+        return self.planner.rng_state() if hasattr(self.planner, "rng_state") else None
+
+    def set_rng_state(self, state: torch.Tensor | None) -> None:
+        if hasattr(self.planner, "set_rng_state"):
+            self.planner.set_rng_state(state)
 
     @torch.no_grad()
     def plan(self, latent: torch.Tensor, reward_fn: RewardFn) -> torch.Tensor:

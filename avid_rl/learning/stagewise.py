@@ -696,6 +696,8 @@ class StageWiseTrainer:
                         "goal": int(self._current_goal)},
             "goal_images": stacked, "negative_images": negs,
             "model": self.model.state_dict(), "classifiers": self.classifiers.state_dict(),
+            "planner_rng": (self.planner.rng_state() if hasattr(self.planner, "rng_state")
+                            else None),
             "oracle": self.oracle.state_dict(), "env": self.env.snapshot(),
             "rng": {
                 "python": json.dumps(random.getstate()),
@@ -739,6 +741,8 @@ class StageWiseTrainer:
         self.negative_images = {int(s): list(v.unbind(0)) for s, v in ck["negative_images"].items()}
         self.model.load_state_dict(ck["model"])
         self.classifiers.load_state_dict(ck["classifiers"])
+        if ck.get("planner_rng") is not None and hasattr(self.planner, "set_rng_state"):
+            self.planner.set_rng_state(ck["planner_rng"])
         self.oracle.load_state_dict(ck["oracle"])
         self.env.restore(ck["env"])
         rng = ck["rng"]

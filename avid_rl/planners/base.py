@@ -40,6 +40,16 @@ class LatentPlannerBase(TensorDictModuleBase):
     def reset(self, env_ids: torch.Tensor | None = None) -> None:
         """Forget per-episode state (warm starts); ``env_ids`` limits it to some envs."""
 
+    def rng_state(self) -> torch.Tensor | None:
+        """The sampling generator's state (a checkpoint keeps it: resumed plans match)."""
+        generator = getattr(self, "generator", None)
+        return generator.get_state() if generator is not None else None
+
+    def set_rng_state(self, state: torch.Tensor | None) -> None:
+        generator = getattr(self, "generator", None)
+        if state is not None and generator is not None:
+            generator.set_state(torch.as_tensor(state))
+
     @torch.no_grad()
     def _latent_of(self, tensordict: TensorDictBase) -> torch.Tensor:
         value = tensordict.get(self.in_keys[0])
