@@ -7,6 +7,7 @@ preset. ``job=<name>`` runs one phase (see :data:`avid_rl.pipeline.JOBS`), e.g.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -26,8 +27,18 @@ def config_dir() -> str:
 @hydra.main(config_path=config_dir(), config_name="config", version_base="1.3")
 def _app(cfg: DictConfig) -> None:
     from avid_rl.pipeline import run_job
+    from avid_rl.validate import ConfigError
 
-    result = run_job(cfg)
+    try:
+        result = run_job(cfg)
+    except (ConfigError, FileNotFoundError) as err:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        hint = getattr(err, "hint", None)
+        print(f"avid-rl: error: {err}" + (f"\n  hint: {hint}" if hint else ""),
+              file=sys.stderr)
+        print("  (HYDRA_FULL_ERROR=1 shows the traceback)", file=sys.stderr)
+        sys.exit(2)
     if isinstance(result, dict) and result.get("report"):
         rates = ", ".join(f"{r:.0%}" for r in result.get("success_rate", []))
         print(f"\navid-rl {cfg.job} done: {cfg.method.name} on {cfg.task.name} "

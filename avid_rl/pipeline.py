@@ -464,8 +464,16 @@ JOBS: dict[str, Callable[[DictConfig], Any]] = {
 
 
 def run_job(cfg: DictConfig) -> Any:
-    """Dispatch ``cfg.job`` (default ``main``) with a clear error for unknown names."""
+    """Validate the whole config, then dispatch ``cfg.job`` (default ``main``)."""
+    from avid_rl.validate import ConfigError, check_writable_folder, validate_config
+
     job = OmegaConf.select(cfg, "job", default="main")
     if job not in JOBS:
-        raise ValueError(f"unknown job {job!r}; choose one of {sorted(JOBS)}")
+        raise ConfigError(f"unknown job {job!r}; choose one of {sorted(JOBS)}")
+    if job == "diagnose":
+        from avid_rl.diagnostics.ladder import check_diagnose_config
+
+        check_diagnose_config(cfg)
+    validate_config(cfg)  # every section, whatever the job reads: bad values fail here
+    check_writable_folder(cfg.cache_dir, "cache_dir")
     return JOBS[job](cfg)

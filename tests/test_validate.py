@@ -1,0 +1,68 @@
+"""Fail fast: every bad value anywhere in the config is refused before any work is done."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from avid_rl.cli import config_dir
+from avid_rl.pipeline import run_job
+from avid_rl.validate import ConfigError
+
+
+def _cfg(tmp: Path, *overrides: str):
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        return compose("config", overrides=["preset=smoke", f"cache_dir={tmp / 'cache'}",
+                                            f"run_dir={tmp / 'run'}", *overrides])
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["world_model.build.latent_dim=-3"], "world_model.build"),
+    (["planner.horizon=0"], "horizon"),
+    (["planner.num_candidates=1"], "num_elites"),
+    (["oracle=noisy", "oracle.p=1.5"], "p must be in"),
+    (["classifier.build.hidden=[-4]"], "classifier.build"),
+    (["algorithm.alpha=2"], "alpha"),
+    (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
+    (["env.image_size=0"], "env.image_size"),
+    (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
+    (["job=teleport"], "teleport"),
+])
+def test_bad_values_fail_before_any_work_whatever_the_job(tmp_path: Path, overrides: list[str],
+                                                          match: str) -> None:
+    cfg = _cfg(tmp_path, "job=collect", *overrides)  # collect reads none of these sections
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match=match):
+        run_job(cfg)
+    assert time.perf_counter() - start < 30  # no data collected, nothing trained
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "run").exists()
+
+
+def test_read_only_cache_folder_is_named(tmp_path: Path) -> None:
+    if os.geteuid() == 0:  # root writes anywhere: use a path that cannot be a folder
+        (tmp_path / "file").write_text("")
+        cache = tmp_path / "file" / "cache"
+    else:
+        cache = tmp_path / "ro"
+        cache.mkdir()
+        cache.chmod(0o500)
+    with pytest.raises(ConfigError, match="cache_dir"):
+        run_job(_cfg(tmp_path, "job=collect", f"cache_dir={cache}"))
+
+
+def test_cli_prints_one_clear_message_and_exits_2(tmp_path: Path) -> None:
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    out = subprocess.run([sys.executable, "-m", "avid_rl.cli", "preset=smoke", "job=collect",
+                          f"cache_dir={tmp_path / 'cache'}", f"run_dir={tmp_path / 'run'}",
+                          "planner.horizon=0"], capture_output=True, text=True, env=env,
+                         timeout=300, stdin=subprocess.DEVNULL)
+    assert out.returncode == 2
+    assert "avid-rl: error: bad planner config" in out.stderr and "horizon" in out.stderr
+    assert "Traceback" not in out.stderr and "Error executing job" not in out.stderr
