@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import time
@@ -44,6 +45,8 @@ from avid_rl.learning.stagewise import (
     load_checkpoint,
     plan_action,
 )
+
+log = logging.getLogger("avid_rl")
 
 Z95 = 1.959963984540054
 
@@ -308,6 +311,9 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
     for i in tqdm(range(ev.trials), desc=desc, disable=not cfg.progress, leave=False):
         trials.append(run_policy_trial(env, policy, cfg, seed=ev.seed + i, trial=i,
                                        record=i < ev.videos, max_steps=max_steps))
+        t = trials[-1]  # a killed evaluation still leaves its trials in the log
+        log.info("%s: trial %d/%d (seed %d): %d/%d stages, %d steps, %.1f s", desc, i + 1,
+                 ev.trials, t.seed, t.stages_passed, S, t.steps, t.wall_s)
     successes = [sum(t.stages_passed >= s for t in trials) for s in range(1, S + 1)]
     result = EvalResult(num_stages=S, trials=trials, successes=successes,
                         rates=[k / len(trials) for k in successes],
