@@ -2,10 +2,12 @@
 
 Importing the package fixes two environment facts before anything touches MuJoCo:
 headless EGL rendering by default, and torch imported before ``dm_control.composer``
-(the other order has segfaulted on some machines).
+(the other order has segfaulted on some machines). :func:`config_dir` finds the Hydra
+configs, for every layer (the CLI, the jobs, the diagnostic ladder, tests).
 """
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
@@ -17,3 +19,12 @@ import torch  # noqa: E402,F401
 import torchrl  # noqa: E402,F401
 
 __version__ = "0.1.0"
+
+
+def config_dir() -> str:
+    """The Hydra config folder: ``conf/`` in a checkout, ``avid_rl/conf`` when installed."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "conf", here.parent / "conf"):
+        if (candidate / "config.yaml").is_file():
+            return str(candidate)
+    raise FileNotFoundError(f"avid_rl config folder not found next to {here}")

@@ -1,7 +1,7 @@
 """``avid-rl``: the Hydra entry point of the main job and its sub-jobs.
 
 ``avid-rl`` with no overrides runs the whole pipeline on the coffee task at the ``quick``
-preset. ``job=<name>`` runs one phase (see :data:`avid_rl.pipeline.JOBS`), e.g.
+preset. ``job=<name>`` runs another job (see :data:`avid_rl.jobs.JOBS`), e.g.
 ``avid-rl job=collect task=cup_retrieval preset=paper``.
 """
 
@@ -9,24 +9,16 @@ from __future__ import annotations
 
 import os
 import sys
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
-
-def config_dir() -> str:
-    """The Hydra config folder: ``conf/`` in a checkout, ``avid_rl/conf`` when installed."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "conf", here.parent / "conf"):
-        if (candidate / "config.yaml").is_file():
-            return str(candidate)
-    raise FileNotFoundError(f"avid_rl config folder not found next to {here}")
+from avid_rl import config_dir
 
 
 @hydra.main(config_path=config_dir(), config_name="config", version_base="1.3")
 def _app(cfg: DictConfig) -> None:
-    from avid_rl.pipeline import run_job
+    from avid_rl.jobs import run_job
     from avid_rl.validate import ConfigError
 
     try:

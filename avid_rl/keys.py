@@ -22,3 +22,5 @@ STEP = "step"  # int64 [N]: time step inside its episode
 INSTRUCTION = (
     "instruction"  # int64 [N]: stage i if this frame is stage i's instruction frame, else -1
 )
+# human frames recorded in the sim: the robot state that re-renders them (the oracle translator)
+PAIRED_STATE = "paired_state"

@@ -62,7 +62,12 @@ def validate_config(cfg: DictConfig) -> None:
     """Dry-build everything ``cfg`` configures; :class:`ConfigError` on the first bad value."""
     from hydra.utils import instantiate
 
-    from avid_rl.agent import algorithm_cfg, build_classifiers, build_planner, build_world_model
+    from avid_rl.runs.components import (
+        algorithm_cfg,
+        build_classifiers,
+        build_planner,
+        build_world_model,
+    )
 
     _positive_budgets(cfg)
     model = _check("world_model.build", lambda: build_world_model(cfg))

@@ -12,7 +12,7 @@ import tempfile
 from hydra import compose, initialize_config_dir
 
 import avid_rl  # noqa: F401  (sets MUJOCO_GL and import order)
-from avid_rl.cli import config_dir
+from avid_rl import config_dir
 from avid_rl.data.collect import DATASETS, collect_all
 
 

@@ -27,7 +27,7 @@ import torch
 from omegaconf import OmegaConf
 
 import avid_rl  # noqa: F401  (import order)
-from avid_rl.cli import config_dir
+from avid_rl import config_dir
 from avid_rl.translation.fidelity import l1_error, psnr
 from avid_rl.translation.synthetic import paired_scenes
 from avid_rl.translation.train import CycleGANTrainer, build_cyclegan, resolve_config

@@ -18,9 +18,9 @@ import sys
 import time
 
 import avid_rl  # noqa: F401  (MUJOCO_GL, import order)
-from avid_rl.agent import SimRobot
 from avid_rl.diagnostics import SimCEM
 from avid_rl.envs.avid_env import AvidEnv
+from avid_rl.runs.components import SimRobot
 
 
 def main() -> None:

@@ -18,8 +18,8 @@ seed: 0
 # The planner's search sizes, set in this one place (per preset): every CEM planner
 # (planner=cem | torchrl_cem) reads them; planner=random has no search to size.
 search: {horizon: 10, num_candidates: 1000, num_elites: 100, iterations: 5}
-# main (the whole pipeline) | collect | ingest | evaluate | fidelity | diagnose
-# (avid_rl.pipeline.JOBS)
+# main (the whole pipeline) | collect | warm | ingest | evaluate | fidelity | diagnose
+# (avid_rl.jobs.JOBS)
 job: main
 run_dir: null  # null: Hydra's run folder (hydra.run.dir below)
 device: cpu

@@ -68,8 +68,8 @@ def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence
     base = avid_rl_command(entry)
     pre = []
     if warm:
-        # launch/job.py's job=warm builds collect + translator + world model; avid-rl can
-        # only collect
+        # job=warm builds collect + translator + world model; the avid-rl entry warms
+        # only collect (as it always has)
         job = "warm" if entry == "job" else "collect"
         for task in tasks:
             for seed in seeds:

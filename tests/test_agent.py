@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from avid_rl.agent import LatentPlanner, SimRobot
 from avid_rl.envs import AvidEnv
 from avid_rl.planners import LatentCEM
+from avid_rl.runs.components import LatentPlanner, SimRobot
 from avid_rl.world_model import WorldModel
 
 

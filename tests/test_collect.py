@@ -8,8 +8,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from avid_rl import keys
-from avid_rl.cli import config_dir
+from avid_rl import config_dir, keys
 from avid_rl.data import FrameDataset
 from avid_rl.data.collect import collect_all
 

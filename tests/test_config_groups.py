@@ -9,9 +9,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from avid_rl.agent import algorithm_cfg, build_classifiers, build_planner, build_world_model
-from avid_rl.cli import config_dir
+from avid_rl import config_dir
 from avid_rl.methods import build_runner
+from avid_rl.runs.components import (
+    algorithm_cfg,
+    build_classifiers,
+    build_planner,
+    build_world_model,
+)
 from avid_rl.translation import build_translator
 
 PRESETS = ("smoke", "quick", "paper")

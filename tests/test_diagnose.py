@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from avid_rl.cli import config_dir
+from avid_rl import config_dir
 from avid_rl.diagnostics.ladder import RUNGS, drop_verdict
-from avid_rl.pipeline import run_job
+from avid_rl.jobs import run_job
 
 
 def ladder_cfg(tmp: Path, *overrides: str):

@@ -23,7 +23,7 @@ from torchrl.envs import EnvBase
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, save_frames
 from avid_rl.learning.evaluate import TrialResult
-from avid_rl.methods import RUNNERS, build_runner, run_method, wilson_interval
+from avid_rl.methods import build_runner, run_method, wilson_interval
 from avid_rl.methods.common import (
     MethodRunner,
     Trained,
@@ -37,6 +37,9 @@ from avid_rl.methods.tcn import TCNReward, sample_triplets
 from avid_rl.runs.results import ASSUMPTION_KEYS, DataBudget, build_results
 
 CONF = str(Path(__file__).resolve().parent.parent / "conf")
+# the comparison methods: every conf/method/*.yaml whose _target_ names a runner class
+METHODS = sorted(p.stem for p in (Path(CONF) / "method").glob("*.yaml")
+                 if "_target_" in OmegaConf.load(p))
 SIZE = 16
 TARGETS = ((0.3, 0.3), (0.7, 0.7))
 RESULT_KEYS = {"protocol", "method", "task", "preset", "seed", "status", "error",
@@ -210,7 +213,7 @@ def test_random_shift_keeps_shape_and_content_range() -> None:
 
 
 # ------------------------------------------------------------------------------ methods
-@pytest.mark.parametrize("method", sorted(RUNNERS))
+@pytest.mark.parametrize("method", METHODS)
 def test_method_contract(method: str, datasets, tmp_path: Path) -> None:
     cfg = smoke_cfg(method)
     runner = build_runner(cfg.method)
@@ -291,15 +294,15 @@ def test_bad_method_config_is_named() -> None:
 
 
 def test_run_method_loads_collected_datasets(datasets, tmp_path: Path, monkeypatch) -> None:
-    """run_method goes through the pipeline's collect phase summary and FrameDataset.load."""
+    """run_method goes through the cached collect phase's summary and FrameDataset.load."""
     summary = {}
     for name, ds in datasets.items():
         path = save_frames(tmp_path / "data" / name, ds.frames, {"name": name})
         summary[name] = {"path": str(path), "frames": len(ds)}
-    import avid_rl.pipeline as pipeline
     from avid_rl.methods import common
+    from avid_rl.runs import phases
 
-    monkeypatch.setattr(pipeline, "collect_phase", lambda cfg: (None, summary))
+    monkeypatch.setattr(phases, "collect_phase", lambda cfg: (None, summary))
     monkeypatch.setattr(common, "default_env_factory", lambda cfg: factory)
     res = run_method(smoke_cfg("bc"), tmp_path / "run")
     assert res["status"] == "ok" and (tmp_path / "run" / "trials.csv").is_file()
@@ -324,7 +327,7 @@ def test_resolve_translator_identity_and_trained_cyclegan(datasets, tmp_path: Pa
 
 
 def test_tcn_shares_avids_world_model_and_planner(datasets, tmp_path: Path, monkeypatch) -> None:
-    """Through run_method, TCN plans with the pipeline's world model and cfg.planner."""
+    """Through run_method, TCN plans with the cached world model phase and cfg.planner."""
     from avid_rl.world_model.model import WorldModel
     from avid_rl.world_model.train import save_world_model
 
@@ -332,14 +335,13 @@ def test_tcn_shares_avids_world_model_and_planner(datasets, tmp_path: Path, monk
                for n, ds in datasets.items()}
     wm_path = save_world_model(WorldModel(latent_dim=4, image_size=SIZE, channels=4,
                                           dynamics_hidden=[8]), tmp_path / "wm.pt")
-    import avid_rl.pipeline as pipeline
     from avid_rl.methods import common
+    from avid_rl.runs import phases
 
     calls = []
-    monkeypatch.setattr(pipeline, "collect_phase", lambda cfg: (None, summary))
-    monkeypatch.setattr(pipeline, "world_model_phase",
-                        lambda cfg, data: calls.append(data) or {"model": str(wm_path)},
-                        raising=False)
+    monkeypatch.setattr(phases, "collect_phase", lambda cfg: (None, summary))
+    monkeypatch.setattr(phases, "world_model_phase",
+                        lambda cfg, data: calls.append(data) or {"model": str(wm_path)})
     monkeypatch.setattr(common, "default_env_factory", lambda cfg: factory)
     res = run_method(smoke_cfg("tcn"), tmp_path / "run")
     assert res["status"] == "ok", res.get("error")
@@ -367,9 +369,9 @@ class _FakePlanner:
 
 
 def test_pixel_policy_runs_avids_stage_machine_forward_reset_and_give_up() -> None:
-    from avid_rl.agent import SimRobot
     from avid_rl.learning.evaluate import run_policy_trial
     from avid_rl.learning.stagewise import AlgorithmConfig
+    from avid_rl.runs.components import SimRobot
 
     # stage 1 passes on the 2nd forward try; stage 2 never passes (K = 2 tries)
     clf = _FakeClassifiers({1: [0.1, 0.9], 2: [0.2, 0.3]})

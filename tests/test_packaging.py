@@ -23,6 +23,6 @@ def test_wheel_contains_every_config(tmp_path: Path) -> None:
 
 
 def test_config_dir_is_found() -> None:
-    from avid_rl.cli import config_dir
+    from avid_rl import config_dir
 
     assert (Path(config_dir()) / "config.yaml").is_file()

@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from avid_rl.cli import config_dir
-from avid_rl.pipeline import PHASE_INPUTS, phase_key, run_job
+from avid_rl import config_dir
+from avid_rl.jobs import run_job
+from avid_rl.runs.phases import PHASE_INPUTS, phase_key
 
 
 def smoke_cfg(tmp: Path, *overrides: str):

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import torch
 
-from avid_rl.agent import LatentModel, LatentPlanner
 from avid_rl.planners import LatentCEM
+from avid_rl.runs.components import LatentModel, LatentPlanner
 from avid_rl.world_model import WorldModel
 
 SMALL = dict(latent_dim=8, image_size=32, channels=8, dynamics_hidden=[16, 16])

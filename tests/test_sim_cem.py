@@ -8,8 +8,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from avid_rl.agent import SimRobot
-from avid_rl.cli import config_dir
+from avid_rl import config_dir
 from avid_rl.diagnostics import (
     SimCEM,
     predicate_prob,
@@ -18,6 +17,7 @@ from avid_rl.diagnostics import (
     sim_quantities,
 )
 from avid_rl.envs.avid_env import AvidEnv, make_env
+from avid_rl.runs.components import SimRobot
 
 SMALL = dict(horizon=3, num_candidates=32, num_elites=4, iterations=2)
 

@@ -16,8 +16,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import avid_rl  # noqa: F401
-from avid_rl import keys
-from avid_rl.cli import config_dir
+from avid_rl import config_dir, keys
 from avid_rl.data.storage import save_frames
 from avid_rl.translation import (
     CycleGAN,

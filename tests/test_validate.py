@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from avid_rl.cli import config_dir
-from avid_rl.pipeline import run_job
+from avid_rl import config_dir
+from avid_rl.jobs import run_job
 from avid_rl.validate import ConfigError
 
 

@@ -90,10 +90,10 @@ def record_episode(
     def observation(td: TensorDict) -> TensorDict:
         out = td.exclude(*flags)
         if env.embodiment == "human":  # what the oracle translator needs to re-render it
-            from avid_rl.translation.translators import PAIRED_STATE, paired_state
+            from avid_rl.sim.paired import paired_state
 
             paired = {k: torch.from_numpy(v) for k, v in paired_state(env.composer_env).items()}
-            out.set(PAIRED_STATE, TensorDict(paired, []))
+            out.set(keys.PAIRED_STATE, TensorDict(paired, []))
         return out
 
     env.set_seed(seed)

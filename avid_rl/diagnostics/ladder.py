@@ -49,6 +49,7 @@ TITLES = {
     "avid": "4. AVID",
 }
 HELD_OUT_EVERY = 5  # privileged classifiers: every 5th episode of each dataset is held out
+MainJob = Callable[[DictConfig], Any]  # AVID's main job on a config (avid_rl.jobs.run_avid)
 
 
 # --------------------------------------------------------------------------- validation
@@ -72,7 +73,7 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
 
 def _ladder_algorithm(cfg: DictConfig) -> Any:
     """AVID's Algorithm 1 config with the ladder's trial count (the same seeds)."""
-    from avid_rl.agent import algorithm_cfg
+    from avid_rl.runs.components import algorithm_cfg
 
     algo = algorithm_cfg(cfg)
     algo.eval.trials = int(cfg.diagnose.trials)
@@ -82,8 +83,8 @@ def _ladder_algorithm(cfg: DictConfig) -> Any:
 
 def _eval_env(cfg: DictConfig) -> Any:
     """The robot env AVID's evaluation uses (same seed), behind the stage machine's Env."""
-    from avid_rl.agent import SimRobot
     from avid_rl.envs.avid_env import make_env
+    from avid_rl.runs.components import SimRobot
 
     return SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
 
@@ -200,7 +201,7 @@ def world_model_error(model: torch.nn.Module, held: Any, horizon: int) -> dict[s
 
 def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> Any:
     """C_0..C_S trained on the simulator's stage labels of robot frames (diagnostic only)."""
-    from avid_rl.agent import build_classifiers
+    from avid_rl.runs.components import build_classifiers
 
     clf = build_classifiers(cfg)
     clf.other_positives_as_negatives = False  # the labels say exactly what is negative
@@ -220,7 +221,7 @@ def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> An
 
 
 def _world_model(cfg: DictConfig) -> tuple[dict[str, Any], Any]:
-    from avid_rl.pipeline import collect_phase, human_demos_of, world_model_phase
+    from avid_rl.runs.phases import collect_phase, human_demos_of, world_model_phase
     from avid_rl.world_model.train import load_world_model
 
     _, data = collect_phase(cfg)
@@ -229,10 +230,10 @@ def _world_model(cfg: DictConfig) -> tuple[dict[str, Any], Any]:
 
 
 def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
-    from avid_rl.agent import LatentModel, build_planner, plain
+    from avid_rl.runs.components import LatentModel, build_planner, to_plain
 
     data, world_model = _world_model(cfg)
-    model = LatentModel(world_model, plain(cfg.world_model.train), out / "unused")
+    model = LatentModel(world_model, to_plain(cfg.world_model.train), out / "unused")
     splits = [split_by_episode(f) for f in _robot_frames(data)]
     train = torch.cat([t for t, _ in splits])
     held = [h for _, h in splits if h.shape[0]]
@@ -270,7 +271,7 @@ def _attempt_stats(path: Path, alpha: float) -> dict[str, Any]:
 
 def _rung_cfg(cfg: DictConfig, out: Path, translator: str | None) -> DictConfig:
     """The main job's config for a rung: its own run folder, the ladder's trials."""
-    from avid_rl.cli import config_dir
+    from avid_rl import config_dir
 
     rung = cfg.copy()
     with open_dict(rung):
@@ -286,11 +287,11 @@ def _rung_cfg(cfg: DictConfig, out: Path, translator: str | None) -> DictConfig:
 
 def _avid_explanation(cfg: DictConfig, run_dir: Path, result: EvalResult) -> dict[str, Any]:
     """Classifier P/R on held-out real robot frames, highest score per attempt, key presses."""
-    from avid_rl.agent import LatentModel, build_classifiers, plain
     from avid_rl.learning.stagewise import load_checkpoint
+    from avid_rl.runs.components import LatentModel, build_classifiers, to_plain
 
     data, world_model = _world_model(cfg)
-    model = LatentModel(world_model, plain(cfg.world_model.train), run_dir / "unused")
+    model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "unused")
     classifiers = build_classifiers(cfg)
     ck = load_checkpoint(run_dir / "train")
     model.load_state_dict(ck["model"])
@@ -312,23 +313,22 @@ def _avid_explanation(cfg: DictConfig, run_dir: Path, result: EvalResult) -> dic
             "retrains": int(t.get("retrains", 0)), "text": text}
 
 
-def rung_avid(cfg: DictConfig, out: Path, translator: str | None = None,
+def rung_avid(cfg: DictConfig, out: Path, run_avid: MainJob, translator: str | None = None,
               from_run: Path | None = None) -> tuple[EvalResult, dict[str, Any]]:
-    """Rungs 3 and 4: the main job (or the evaluation of ``from_run``'s trained AVID)."""
+    """Rungs 3 and 4: AVID's main job ``run_avid`` on the rung's config (or the evaluation
+    of ``from_run``'s trained AVID)."""
     rung = _rung_cfg(cfg, out, translator)
     if from_run is None:
-        from avid_rl.pipeline import run_avid
-
         run_avid(rung)
         run_dir = out
     else:
         run_dir = from_run
-    from avid_rl.agent import LatentModel, build_classifiers, build_planner, plain
     from avid_rl.learning.evaluate import evaluate_checkpoint
+    from avid_rl.runs.components import LatentModel, build_classifiers, build_planner, to_plain
 
     if from_run is not None:  # evaluate the reused run under the ladder's trials
         _, world_model = _world_model(rung)
-        model = LatentModel(world_model, plain(rung.world_model.train), out / "unused")
+        model = LatentModel(world_model, to_plain(rung.world_model.train), out / "unused")
         result = evaluate_checkpoint(from_run / "train", _eval_env(rung), model,
                                      build_classifiers(rung), build_planner(rung, world_model),
                                      _ladder_algorithm(rung), out / "eval", task=cfg.task.name)
@@ -420,18 +420,19 @@ def drop_verdict(rows: list[dict[str, Any]]) -> str:
 
 
 # --------------------------------------------------------------------------------- job
-def diagnose_job(cfg: DictConfig) -> dict[str, Any]:
-    """``avid-rl job=diagnose``: run the selected rungs, write the ladder table and plot."""
-    from avid_rl.pipeline import run_dir_of
-
+def diagnose_job(cfg: DictConfig, out: Path, *, run_avid: MainJob) -> dict[str, Any]:
+    """``avid-rl job=diagnose``: run the selected rungs into ``out``, write the ladder table
+    and plot. ``run_avid`` is AVID's main job, run for the AVID rungs:
+    :func:`avid_rl.jobs.diagnose_job` passes :func:`avid_rl.jobs.run_avid`, so the ladder
+    never imports the jobs layer above it."""
     rungs, from_run = check_diagnose_config(cfg)
-    out = run_dir_of(cfg)
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runners: dict[str, Callable[[Path], tuple[EvalResult, dict[str, Any]]]] = {
         "sim_planning": lambda o: rung_sim_planning(cfg, o),
         "privileged_reward": lambda o: rung_privileged_reward(cfg, o),
-        "oracle_translation": lambda o: rung_avid(cfg, o, translator="oracle"),
-        "avid": lambda o: rung_avid(cfg, o, from_run=from_run),
+        "oracle_translation": lambda o: rung_avid(cfg, o, run_avid, translator="oracle"),
+        "avid": lambda o: rung_avid(cfg, o, run_avid, from_run=from_run),
     }
     rows = []
     for name in rungs:

@@ -44,6 +44,7 @@ class BCRunner(MethodRunner):
     """BC: ``ConvPolicyNet`` (uint8 64×64 -> action in [-1, 1]) by MSE or Gaussian NLL."""
 
     name = "bc"
+    needs = ("robot_demos",)
 
     def __init__(self, train_steps: int = 2000, batch_size: int = 64, lr: float = 1e-3,
                  loss: str = "mse", channels: int = 16, hidden: int = 64,

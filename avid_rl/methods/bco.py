@@ -103,6 +103,7 @@ class BCORunner(MethodRunner):
     """BCO from robot demo observations; BCO(alpha) when ``online_iterations > 0``."""
 
     name = "bco"
+    needs = ("robot_demos", "robot_random")
     demo_dataset = "robot_demos"
 
     def __init__(self, inverse_steps: int = 2000, policy_steps: int = 2000,

@@ -58,11 +58,6 @@ class Policy(Protocol):
     def __call__(self, obs: TensorDictBase) -> torch.Tensor: ...
 
 
-def identity_translator(pixels: torch.Tensor) -> torch.Tensor:
-    """The no-op translator (``translator=identity``): human frames used as they are."""
-    return pixels
-
-
 # --------------------------------------------------------------------------- rollouts
 def eval_seeds(seed: int, trials: int, base: int | None = None) -> list[int]:
     """Evaluation seeds ``base + i``: ``algorithm.eval.seed`` (AVID's, so every method
@@ -166,7 +161,7 @@ def evaluate(policy: Any, env: Any, cfg: Any, out_dir: Path, *, trials: int, see
     ``policy`` is a method's frame -> action ``Policy`` or a stage-aware ``StagePolicy``
     (the pixel-space ablation's); ``env`` an AvidEnv-like TorchRL env.
     """
-    from avid_rl.agent import SimRobot
+    from avid_rl.runs.components import SimRobot
 
     stage_policy = policy if hasattr(policy, "prob") else ReactiveStagePolicy(policy)
     result = evaluate_policy(SimRobot(env), stage_policy, protocol_config(cfg, trials,
@@ -399,13 +394,18 @@ def default_env_factory(cfg: Any) -> EnvFactory:
 class MethodRunner:
     """Base of the comparison methods: train, evaluate, write results.
 
-    Subclasses set ``name`` and implement :meth:`train`. Hyperparameters come from the
-    method's yaml; ``eval`` = ``{trials, max_steps}`` (``null``: ``algorithm.eval.trials``
-    if the config has it, else 10; ``algorithm.eval.max_steps`` or ``task.demo_steps``).
-    ``preset_sizes`` is only read by the yaml's interpolations and ignored here.
+    Subclasses set ``name`` and implement :meth:`train`; ``needs`` names the collected
+    datasets :func:`avid_rl.methods.run_method` loads for them (``None``: every one) and
+    ``translated`` whether it gives them the run's translator for the human frames.
+    Hyperparameters come from the method's yaml; ``eval`` = ``{trials, max_steps}``
+    (``null``: ``algorithm.eval.trials`` if the config has it, else 10;
+    ``algorithm.eval.max_steps`` or ``task.demo_steps``). ``preset_sizes`` is only read by
+    the yaml's interpolations and ignored here.
     """
 
     name = "method"
+    needs: tuple[str, ...] | None = None  # datasets run_method loads (the Table I sources)
+    translated = False  # run_method resolves the run's translator for it
     translator_label: str | None = None  # where the translator came from (run_method sets it)
 
     def __init__(self, name: str | None = None, assumptions: Mapping[str, Any] | None = None,

@@ -22,6 +22,8 @@ class FullVideoRunner(BCORunner):
     """BCO whose demonstrations are ``translate(human_demos)``."""
 
     name = "full_video"
+    needs = ("human_demos", "human_random", "robot_random")
+    translated = True
     demo_dataset = "human_demos"
 
     def demo_frames(self, datasets: Mapping[str, FrameDataset],

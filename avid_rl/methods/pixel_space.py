@@ -226,6 +226,8 @@ class PixelSpaceRunner(MethodRunner):
     """Visual-foresight ablation: pixel dynamics + pixel classifiers + stage-wise CEM."""
 
     name = "pixel_space"
+    needs = ("human_demos", "human_random", "robot_random")
+    translated = True
 
     def __init__(self, dynamics_steps: int = 2000, classifier_steps: int = 1000,
                  batch_size: int = 32, lr: float = 1e-3, channels: int = 16, hidden: int = 64,

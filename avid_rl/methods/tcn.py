@@ -182,6 +182,7 @@ class TCNRunner(MethodRunner):
     """Single-view TCN reward + AVID's world model and latent CEM."""
 
     name = "tcn"
+    needs = ("human_demos", "robot_random")
     # set by run_method to share AVID's RL subroutine: () -> WorldModel (the pipeline's
     # cached model) and (model, reward_fn) -> planner (``cfg.planner``); None: build our own
     world_model_provider: Any = None

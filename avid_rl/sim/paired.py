@@ -46,6 +46,20 @@ def robot_state_from_human(task, human_physics) -> dict[str, np.ndarray]:
     return state
 
 
+def paired_state(human_env) -> dict[str, np.ndarray]:
+    """What the oracle needs to re-render a human frame as the robot: call it while recording.
+
+    ``human_env`` is a human-embodiment composer env (or an ``AvidEnv`` exposing ``.env``);
+    returns :func:`robot_state_from_human`'s arrays as float32 (``ee_pos``, ``grip``,
+    ``holding_cup``, ``cup_qpos``, ``drawer_pos``, ``button_pos`` and the props' frame
+    positions). Stored per frame under ``keys.PAIRED_STATE`` it makes the frames
+    oracle-translatable later, without the human env.
+    """
+    env = getattr(human_env, "env", human_env)
+    state = robot_state_from_human(env.task, env.physics)
+    return {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
+
+
 def _attachment(entity):
     return mjcf.get_attachment_frame(entity.mjcf_model)
 

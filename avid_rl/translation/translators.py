@@ -28,23 +28,18 @@ class IdentityTranslator(nn.Module):
         return pixels.clone()
 
 
-PAIRED_STATE = "paired_state"  # per-frame robot state for the oracle (see OracleTranslator)
+PAIRED_STATE = keys.PAIRED_STATE  # per-frame robot state for the oracle (see OracleTranslator)
 
 
 def paired_state(human_env: Any) -> dict[str, np.ndarray]:
     """What the oracle needs to re-render a human frame as the robot: call it while recording.
 
-    ``human_env`` is a human-embodiment composer env (or an ``AvidEnv`` exposing ``.env``);
-    returns ``avid_rl.sim.paired.robot_state_from_human``'s float arrays (``ee_pos``,
-    ``grip``, ``holding_cup``, ``cup_qpos``, ``drawer_pos``, ``button_pos`` and the props'
-    frame positions). Stored per frame under ``paired_state`` it makes the frames
-    oracle-translatable later, without the human env.
+    :func:`avid_rl.sim.paired.paired_state` (imported on call, so importing the translators
+    does not load the simulator): float32 arrays to store per frame under ``paired_state``.
     """
-    from avid_rl.sim.paired import robot_state_from_human
+    from avid_rl.sim.paired import paired_state as read
 
-    env = getattr(human_env, "env", human_env)
-    state = robot_state_from_human(env.task, env.physics)
-    return {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
+    return read(human_env)
 
 
 class OracleTranslator(nn.Module):

@@ -1,9 +1,11 @@
-"""AVID assembled from config: the real components behind the stage machine's protocols.
+"""The run's components from config: adapters to the stage machine's protocols, factories.
 
 :class:`avid_rl.learning.stagewise.StageWiseTrainer` talks to four small protocols
-(``Env``, ``Model``, ``Classifiers``, ``Planner``). This module adapts the simulator's
-:class:`~avid_rl.envs.AvidEnv`, the :class:`~avid_rl.world_model.WorldModel`, the
-:class:`~avid_rl.world_model.StageClassifiers` and any ``planner=`` choice to them.
+(``Env``, ``Model``, ``Classifiers``, ``Planner``). The adapters here fit the simulator's
+:class:`~avid_rl.envs.AvidEnv` (:class:`SimRobot`), the
+:class:`~avid_rl.world_model.WorldModel` (:class:`LatentModel`) and any ``planner=`` choice
+(:class:`LatentPlanner`) to them; the factories build each component from its config
+section (``build_world_model``, ``build_classifiers``, ``build_planner``, ``algorithm_cfg``).
 """
 
 from __future__ import annotations
@@ -171,10 +173,12 @@ class LatentPlanner:
 
 
 def build_world_model(cfg: DictConfig) -> torch.nn.Module:
+    """The untrained world model of ``cfg.world_model.build``."""
     return instantiate(cfg.world_model.build)
 
 
 def build_classifiers(cfg: DictConfig) -> torch.nn.Module:
+    """The untrained stage classifiers of ``cfg.classifier.build``."""
     return instantiate(cfg.classifier.build)
 
 
@@ -188,8 +192,11 @@ def build_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentPlanne
 
 
 def algorithm_cfg(cfg: DictConfig) -> Any:
+    """Algorithm 1's settings (``cfg.algorithm``) as an ``AlgorithmConfig``."""
     return instantiate(cfg.algorithm, _convert_="all")
 
 
-def plain(cfg: DictConfig | Any) -> Any:
+def to_plain(cfg: DictConfig | Any) -> Any:
+    """``cfg`` resolved to plain Python containers (dicts, lists, scalars) if it is a
+    ``DictConfig``; anything else is returned as it is."""
     return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else cfg
