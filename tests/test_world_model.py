@@ -278,3 +278,20 @@ def test_short_episodes_train_without_pictures(tmp_path: Path) -> None:
                           tmp_path / "x")
     with pytest.raises(ValueError, match="unknown"):
         train_world_model(m, short, {"stepz": 3}, tmp_path / "y")
+
+
+def test_overshoot_trains_only_the_mean_dynamics(squares) -> None:
+    from avid_rl.world_model.train import sample_sequences
+
+    torch.manual_seed(0)
+    m = WorldModel(**SMALL)
+    loss_fn = WorldModelLoss(m, overshoot=1.0)
+    seqs = sample_sequences(squares.sequence_buffer(4, 16), 4, 4)
+    out = loss_fn(seqs)
+    assert "loss_overshoot" in out.keys() and float(out["loss_overshoot"]) > 0
+    out["loss_overshoot"].backward()
+    grads = {n: p.grad for n, p in m.named_parameters() if p.grad is not None}
+    assert grads and all(n.startswith("dynamics_net.mean_net") for n in grads), sorted(grads)
+    assert "loss_overshoot" not in WorldModelLoss(m)(seqs).keys()  # off: the paper's ELBO
+    with pytest.raises(ValueError, match="overshoot"):
+        WorldModelLoss(m, overshoot=-1.0)

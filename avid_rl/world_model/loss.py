@@ -7,7 +7,12 @@ with ``s_t ~ q(s_t | o_t)`` reparameterised (one sample). The reconstruction lik
 Gaussian with fixed std ``obs_std`` on pixels in [0, 1]. Optional, off by default (so the
 objective is exactly the paper's): ``free_nats`` (each KL term, summed over latent dims,
 is clamped from below, per time step) and ``kl_balance`` (Dreamer-v2 balancing of the
-dynamics KL: ``alpha KL(sg(q) || p) + (1 - alpha) KL(q || sg(p))``).
+dynamics KL: ``alpha KL(sg(q) || p) + (1 - alpha) KL(q || sg(p))``) and ``overshoot``: a
+weight on the open-loop error of the *mean* dynamics rolled from the first frame's encoder
+mean over the whole sequence against the encoder means (targets and start detached, so it
+trains only the dynamics, and divided by the latent variance, so it is scale-free). That is
+exactly what the planner rolls out; the ELBO trains the dynamics only one step at a time,
+from sampled latents, with a learned prior std that makes mean errors cheap.
 
 All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
 """
@@ -49,8 +54,12 @@ class WorldModelLoss(LossModule):
     """
 
     def __init__(self, model: WorldModel, obs_std: float = 0.1, free_nats: float = 0.0,
-                 kl_balance: float | None = None, kl_scale: float = 1.0) -> None:
+                 kl_balance: float | None = None, kl_scale: float = 1.0,
+                 overshoot: float = 0.0) -> None:
         super().__init__()
+        if overshoot < 0:
+            raise ValueError(f"overshoot must be >= 0, got {overshoot}")
+        self.overshoot = float(overshoot)
         if obs_std <= 0:
             raise ValueError(f"obs_std must be > 0, got {obs_std}")
         if kl_balance is not None and not 0.0 <= kl_balance <= 1.0:
@@ -104,7 +113,18 @@ class WorldModelLoss(LossModule):
         loss_kl_init = self.kl_scale * self._free(kl_init).mean() / T
         loss_kl_dyn = self.kl_scale * kl_dyn_loss.sum(1).mean() / T
         elbo = (log_lik.sum(1) - kl_init - kl_dyn.sum(1)).mean() / T
+        out = {}
+        if self.overshoot > 0:
+            means = loc.detach()
+            z, preds = means[:, 0], []
+            for t in range(T - 1):
+                z = self.model.transition(z, action[:, t])
+                preds.append(z)
+            err = (torch.stack(preds, 1) - means[:, 1:]).pow(2).mean()
+            out["loss_overshoot"] = self.overshoot * err / means.var((0, 1)).mean().clamp_min(
+                1e-8)
         return TensorDict({
+            **out,
             "loss_reconstruction": loss_rec,
             "loss_kl_init": loss_kl_init,
             "loss_kl_dynamics": loss_kl_dyn,

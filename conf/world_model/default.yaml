@@ -21,6 +21,8 @@ train:
   free_nats: 0.0               # 0 = the paper's ELBO exactly
   kl_balance: null             # null = off; e.g. 0.8 for Dreamer-v2 KL balancing
   kl_scale: 1.0
+  overshoot: 0.0               # weight of the open-loop mean-dynamics error (0 = the paper's
+                               # ELBO; measured: benchmarks/bench_square_lab.py, docs/diagnose.md)
   log_every: 10
   checkpoint_every: 200
   image_every: 500
