@@ -254,4 +254,8 @@ def run_job(cfg: DictConfig, *, validate: bool = True) -> Any:
             check_diagnose_config(cfg)
         validate_config(cfg)  # every section, whatever the job reads: bad values fail here
         check_writable_folder(cfg.cache_dir, "cache_dir")
+    from avid_rl.threads import configure_threads
+
+    n = configure_threads(OmegaConf.select(cfg, "threads", default=None))
+    log.info("%s: %d intra-op thread(s)", job, n)
     return JOBS[job](cfg)

@@ -70,6 +70,9 @@ def validate_config(cfg: DictConfig) -> None:
     )
 
     _positive_budgets(cfg)
+    from avid_rl.threads import thread_share
+
+    _check("threads", lambda: thread_share(OmegaConf.select(cfg, "threads", default=None)))
     model = _check("world_model.build", lambda: build_world_model(cfg))
     _check("classifier.build", lambda: build_classifiers(cfg))
     _check("planner", lambda: build_planner(cfg, model))

@@ -84,6 +84,19 @@ def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence
     return pre, multirun
 
 
+def parallel_jobs(launcher: str) -> int:
+    """How many jobs ``launcher`` runs side by side (its yaml's ``n_jobs``; 1 otherwise)."""
+    from omegaconf import OmegaConf
+
+    from avid_rl import config_dir
+
+    path = Path(config_dir()) / "launcher" / f"{launcher}.yaml"
+    if not path.is_file():
+        return 1
+    n = OmegaConf.select(OmegaConf.load(path), "hydra.launcher.n_jobs", default=None)
+    return max(1, int(n)) if isinstance(n, int) else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -113,7 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(" ".join(cmd))
         return 0
     env = dict(os.environ)
-    env.setdefault("OMP_NUM_THREADS", "1")  # parallel jobs: one thread each by default
+    # parallel jobs share the CPUs: each job's threads = available CPUs / jobs side by side
+    env.setdefault("AVID_RL_PARALLEL_JOBS", str(parallel_jobs(args.launcher)))
     env.setdefault("HYDRA_FULL_ERROR", "1")
     for cmd in pre:
         print("+", " ".join(cmd), flush=True)

@@ -66,3 +66,8 @@ def test_cli_prints_one_clear_message_and_exits_2(tmp_path: Path) -> None:
     assert out.returncode == 2
     assert "avid-rl: error: bad planner config" in out.stderr and "horizon" in out.stderr
     assert "Traceback" not in out.stderr and "Error executing job" not in out.stderr
+
+
+def test_bad_thread_count_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="threads"):
+        run_job(_cfg(tmp_path, "job=collect", "threads=0"))
