@@ -193,7 +193,9 @@ def test_random_planner_is_bounded_and_seeded() -> None:
 @pytest.mark.parametrize("name,cls", [("cem", LatentCEM), ("torchrl_cem", TorchRLCEM),
                                       ("random", RandomPlanner)])
 def test_hydra_configs_instantiate_partially(name: str, cls: type) -> None:
-    cfg = OmegaConf.create({"seed": 0, "planner": OmegaConf.load(CONF / f"{name}.yaml")})
+    cfg = OmegaConf.create({"seed": 0, "planner": OmegaConf.load(CONF / f"{name}.yaml"),
+                            "search": {"horizon": 3, "num_candidates": 32, "num_elites": 4,
+                                       "iterations": 2}})  # the sizes the presets set
     cfg.planner.num_candidates = 32 if "num_candidates" in cfg.planner else None
     if cfg.planner.num_candidates is None:
         del cfg.planner["num_candidates"]
