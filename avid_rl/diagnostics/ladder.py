@@ -386,7 +386,7 @@ def write_ladder(rows: list[dict[str, Any]], out: Path, task: str) -> dict[str, 
     paths["md"].write_text("\n".join(lines))
     paths["json"].write_text(json.dumps(rows, indent=2, default=str))
 
-    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * S, 3.4))
+    fig, ax = plt.subplots(figsize=(2.6 + 1.4 * S, 4.0))
     width = 0.8 / len(rows)
     for i, r in enumerate(rows):
         x = np.arange(len(r["rates"])) + (i - (len(rows) - 1) / 2) * width
@@ -399,7 +399,7 @@ def write_ladder(rows: list[dict[str, Any]], out: Path, task: str) -> dict[str, 
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success up to stage")
     ax.set_title(f"diagnostic ladder: {task} ({rows[0]['trials']} trials)")
-    ax.legend(fontsize=6, loc="upper right")
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     fig.tight_layout()
     fig.savefig(paths["png"], dpi=130)
     plt.close(fig)
