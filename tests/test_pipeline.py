@@ -65,3 +65,24 @@ def test_phase_keys_change_with_the_lab_version(tmp_path: Path, monkeypatch) -> 
     before = phase_key(cfg, PHASE_INPUTS["collect"])
     monkeypatch.setattr(avid_rl.sim, "SIM_VERSION", avid_rl.sim.SIM_VERSION + 1)
     assert phase_key(cfg, PHASE_INPUTS["collect"]) != before  # old recordings not reused
+
+
+def test_a_failed_phase_leaves_no_empty_folder(tmp_path: Path) -> None:
+    from avid_rl.runs.phases import Phase
+
+    phase = Phase(smoke_cfg(tmp_path), "collect")
+
+    def fail(out: Path) -> dict:
+        raise RuntimeError("the camera fell off")
+
+    with pytest.raises(RuntimeError, match="camera"):
+        phase.ensure(fail)
+    assert not phase.dir.exists()
+
+    def fail_after_a_checkpoint(out: Path) -> dict:
+        (out / "checkpoint.pt").write_bytes(b"x")
+        raise RuntimeError("killed mid-training")
+
+    with pytest.raises(RuntimeError):
+        phase.ensure(fail_after_a_checkpoint)
+    assert (phase.dir / "checkpoint.pt").is_file() and not phase.done  # resumable, not reused

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -90,7 +91,14 @@ class Phase:
         self.dir.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         log.info("%s: running -> %s", self.name, self.dir)
-        summary = {**run(self.dir), "wall_time_s": time.perf_counter() - start}
+        try:
+            summary = {**run(self.dir), "wall_time_s": time.perf_counter() - start}
+        except BaseException:
+            # a failed phase leaves no empty shell behind; a training checkpoint inside it
+            # stays (rerunning resumes from it, and without done.json it is never reused)
+            if not any(p.is_file() for p in self.dir.rglob("*")):
+                shutil.rmtree(self.dir, ignore_errors=True)
+            raise
         tmp = self.dir / (DONE_FILE + ".tmp")
         tmp.write_text(json.dumps(summary, indent=2, default=str))
         tmp.replace(self.dir / DONE_FILE)
