@@ -95,3 +95,21 @@ def test_fit_frames_centre_crops() -> None:
     assert out.shape == (1, 10, 10, 3) and int(out.min()) == 200
     with pytest.raises(FileNotFoundError, match="ghost.gif"):
         read_video("ghost.gif")
+
+
+def test_bad_videos_are_described_in_our_words(tmp_path) -> None:
+    empty = tmp_path / "empty.mp4"
+    empty.write_bytes(b"")
+    with pytest.raises(VideoReadError, match=r"empty\.mp4.*empty \(0 bytes\)"):
+        read_video(empty)
+    fake = tmp_path / "fake.mp4"
+    fake.write_bytes(b"this is a text file, not a video\n" * 20)
+    with pytest.raises(VideoReadError, match=r"fake\.mp4.*not a readable mp4 video") as info:
+        read_video(fake)
+    assert "camera" not in str(info.value)  # not ffmpeg's "camera lost power" guess
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, size in enumerate([32, 32, 24, 32, 40]):
+        iio.imwrite(frames / f"{i}.png", np.zeros((size, size, 3), np.uint8))
+    with pytest.raises(VideoReadError, match=r"0\.png is 32x32 but 2\.png, 4\.png are not"):
+        read_video(frames)

@@ -57,6 +57,15 @@ def _as_rgb(frame: np.ndarray) -> np.ndarray:
     return frame
 
 
+def _read_media(iio: Any, path: Path) -> np.ndarray:
+    """Decode a video / gif; a file that is not one gets our words, not the decoder's."""
+    try:
+        return np.asarray(iio.imread(path, index=None))
+    except (OSError, RuntimeError, IndexError, KeyError, ValueError) as err:
+        raise ValueError(f"not a readable {path.suffix.lstrip('.')} video (the decoder "
+                         f"could not open it: {type(err).__name__})") from err
+
+
 def read_video(path: str | os.PathLike) -> torch.Tensor:
     """All frames of a video file, gif or frame folder as uint8 ``[T, H, W, 3]``."""
     import imageio.v3 as iio
@@ -71,11 +80,18 @@ def read_video(path: str | os.PathLike) -> torch.Tensor:
             if not files:
                 raise ValueError(f"no image files ({', '.join(IMAGE_EXTS)}) in the folder")
             frames = [_as_rgb(np.asarray(iio.imread(f))) for f in files]
-            if len({f.shape for f in frames}) != 1:
-                raise ValueError("frame images differ in size")
+            sizes = [f.shape[:2] for f in frames]
+            odd = [files[i].name for i, size in enumerate(sizes) if size != sizes[0]]
+            if odd:
+                shown = ", ".join(odd[:5]) + (f" and {len(odd) - 5} more" if len(odd) > 5 else "")
+                raise ValueError(f"frame images differ in size: {files[0].name} is "
+                                 f"{sizes[0][1]}x{sizes[0][0]} but {shown} "
+                                 f"{'is' if len(odd) == 1 else 'are'} not")
             arr = np.stack(frames)
         elif path.suffix.lower() in VIDEO_EXTS + GIF_EXTS:
-            arr = np.asarray(iio.imread(path, index=None))
+            if path.stat().st_size == 0:
+                raise ValueError("the file is empty (0 bytes)")
+            arr = _read_media(iio, path)
             if arr.ndim == 3 and path.suffix.lower() in GIF_EXTS:
                 arr = arr[None]
             arr = np.stack([_as_rgb(f) for f in arr])
