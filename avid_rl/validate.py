@@ -119,13 +119,10 @@ def check_terminal() -> None:
 
 def check_writable_folder(path: str | os.PathLike, what: str) -> Path:
     """``path`` exists (or can be made) and can be written, or a ConfigError naming it."""
-    folder = Path(path)
+    from avid_rl.data.storage import check_writable
+
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / ".avid_rl_write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise ConfigError(f"{what} {str(folder)!r} is not writable ({err.strerror})",
-                          hint=f"point {what} at a folder you can write") from err
-    return folder
+        return check_writable(path)
+    except PermissionError as err:
+        raise ConfigError(f"{what}: {err}", hint=f"point {what} at a folder you can write") \
+            from err

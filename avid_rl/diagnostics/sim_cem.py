@@ -31,6 +31,7 @@ import torch
 from mujoco import rollout as mj_rollout
 
 from avid_rl.envs.avid_env import AvidEnv
+from avid_rl.planners.base import check_cem_sizes
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
@@ -383,15 +384,8 @@ class SimCEM:
                  warm_start: bool = True, reward_on: str = "all", action_repeat: int = 1,
                  keep_mean: bool = True, seed: int | None = None,
                  threads: int | None = None) -> None:
-        if reward_on not in ("all", "last"):
-            raise ValueError(f"reward_on must be 'all' or 'last', got {reward_on!r}")
-        for name, v in dict(horizon=horizon, num_candidates=num_candidates,
-                            iterations=iterations, action_repeat=action_repeat).items():
-            if int(v) < 1:
-                raise ValueError(f"{name} must be >= 1, got {v}")
-        if not 1 <= num_elites <= num_candidates:
-            raise ValueError(f"num_elites must be in [1, num_candidates={num_candidates}], "
-                             f"got {num_elites}")
+        check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
+                        reward_on)
         if min_std < 0 or init_std <= 0:
             raise ValueError(f"need init_std > 0 and min_std >= 0, got {init_std}, {min_std}")
         self.horizon, self.num_candidates = int(horizon), int(num_candidates)

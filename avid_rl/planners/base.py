@@ -66,3 +66,17 @@ class LatentPlannerBase(TensorDictModuleBase):
         action = self.act(latent.reshape(-1, latent.shape[-1]))
         tensordict.set(self.out_keys[0], action.reshape(*batch, self.action_dim))
         return tensordict
+
+
+def check_cem_sizes(horizon: int, num_candidates: int, num_elites: int, iterations: int,
+                    action_repeat: int = 1, reward_on: str = "all") -> None:
+    """The argument checks every CEM planner shares (latent, pixel, true simulator)."""
+    if reward_on not in ("all", "last"):
+        raise ValueError(f"reward_on must be 'all' or 'last', got {reward_on!r}")
+    for name, v in dict(horizon=horizon, num_candidates=num_candidates,
+                        iterations=iterations, action_repeat=action_repeat).items():
+        if int(v) < 1:
+            raise ValueError(f"{name} must be >= 1, got {v}")
+    if not 1 <= num_elites <= num_candidates:
+        raise ValueError(f"num_elites must be in [1, num_candidates={num_candidates}], "
+                         f"got {num_elites}")

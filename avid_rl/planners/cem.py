@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from avid_rl import keys
-from avid_rl.planners.base import DoneFn, LatentPlannerBase, RewardFn
+from avid_rl.planners.base import DoneFn, LatentPlannerBase, RewardFn, check_cem_sizes
 
 
 def _relu_(x: torch.Tensor) -> torch.Tensor:
@@ -107,15 +107,8 @@ class LatentCEM(LatentPlannerBase):
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
                  compile: bool = False, seed: int | None = None) -> None:
         super().__init__(model, action_dim, in_key, out_key)
-        if reward_on not in ("all", "last"):
-            raise ValueError(f"reward_on must be 'all' or 'last', got {reward_on!r}")
-        for name, v in dict(horizon=horizon, num_candidates=num_candidates,
-                            iterations=iterations, action_repeat=action_repeat).items():
-            if int(v) < 1:
-                raise ValueError(f"{name} must be >= 1, got {v}")
-        if not 1 <= num_elites <= num_candidates:
-            raise ValueError(f"num_elites must be in [1, num_candidates={num_candidates}], "
-                             f"got {num_elites}")
+        check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
+                        reward_on)
         if not action_low < action_high:
             raise ValueError(f"need action_low < action_high, got {action_low}, {action_high}")
         if min_std < 0 or init_std <= 0:
