@@ -30,24 +30,14 @@ import numpy as np
 import avid_rl  # noqa: F401  (MUJOCO_GL, torch before dm_control)
 from avid_rl.sim import TASK_NAMES, make_composer_env, settings_for
 from avid_rl.sim.arena import project_points
+from avid_rl.sim.embodiments import HAND_GEOMS
 from avid_rl.sim.paired import apply_robot_state, robot_state_from_human
+from avid_rl.sim.props import cup_outline
 from avid_rl.sim.scripted import ScriptedController
 
-HAND_GEOMS = {"robot": ("sawyer/finger_left_pad", "sawyer/finger_right_pad"),
-              "human": ("human/palm", "human/finger0_geom", "human/finger3_geom",
-                        "human/thumb_geom")}
 ARM_PREFIX = {"robot": "sawyer/", "human": "human/"}
 VISIBLE_CUP = {"coffee": "default", "cup_retrieval": "drawer_open_cup_on_table"}  # cup on table
 
-
-def cup_outline(physics) -> np.ndarray:
-    """Points on the top and bottom rims of the cup's body cylinder (world, m)."""
-    gid = physics.model.name2id("cup/cup_body", "geom")
-    radius, half = physics.model.geom_size[gid, :2]
-    angle = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-    rim = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros_like(angle)], 1)
-    local = np.concatenate([rim + [0, 0, -half], rim + [0, 0, half]])
-    return physics.data.geom_xpos[gid] + local @ physics.data.geom_xmat[gid].reshape(3, 3).T
 
 
 def predicate_points(env, embodiment: str) -> np.ndarray:

@@ -7,7 +7,9 @@ import pytest
 
 from avid_rl.sim import TASK_NAMES, make_composer_env, settings_for
 from avid_rl.sim.arena import project_points
+from avid_rl.sim.embodiments import HAND_GEOMS
 from avid_rl.sim.paired import render_paired
+from avid_rl.sim.props import cup_outline
 from avid_rl.sim.scripted import ScriptedController, run_demo
 
 COMBOS = [(t, e) for t in TASK_NAMES for e in ("robot", "human")]
@@ -179,26 +181,14 @@ def test_pixels_rendered_once_per_control_step():
 # tightest framing that keeps every predicate object in view gives about 5.4 / 6.2 px
 # (docs/sim.md "Camera framing").
 MIN_CUP_PX = {"coffee": 5.2, "cup_retrieval": 6.0}
-HAND_GEOMS = {"robot": ("sawyer/finger_left_pad", "sawyer/finger_right_pad"),
-              "human": ("human/palm", "human/finger0_geom", "human/finger3_geom",
-                        "human/thumb_geom")}
 
-
-def _cup_outline(physics) -> np.ndarray:
-    """Points round the top and bottom rims of the cup's body cylinder (world)."""
-    gid = physics.model.name2id("cup/cup_body", "geom")
-    radius, half = physics.model.geom_size[gid, :2]
-    angle = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-    rim = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros_like(angle)], 1)
-    local = np.concatenate([rim + [0, 0, -half], rim + [0, 0, half]])
-    return physics.data.geom_xpos[gid] + local @ physics.data.geom_xmat[gid].reshape(3, 3).T
 
 
 def _predicate_points(env, embodiment: str) -> dict[str, np.ndarray]:
     physics, task = env.physics, env.task
     hand = [physics.data.geom_xpos[physics.model.name2id(n, "geom")]
             for n in HAND_GEOMS[embodiment]]
-    points = {"cup": _cup_outline(physics),
+    points = {"cup": cup_outline(physics),
               "gripper/hand": np.stack([task.embodiment.ee_pos(physics), *hand])}
     if task.machine is not None:
         points["button"] = task.machine.button_top(physics)[None]

@@ -14,6 +14,10 @@ from avid_rl.sim.props import CUP_RADIUS, Cup, DrawerCabinet
 from avid_rl.sim.sawyer import FINGER_OPEN, Sawyer
 
 GRASP_RADIUS = 0.045  # the human hand takes an object whose grasp point is this close
+# the geoms that make up each embodiment's hand (what a framing check must see)
+HAND_GEOMS = {"robot": ("sawyer/finger_left_pad", "sawyer/finger_right_pad"),
+              "human": ("human/palm", "human/finger0_geom", "human/finger3_geom",
+                        "human/thumb_geom")}
 
 
 class Embodiment:

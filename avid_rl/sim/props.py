@@ -242,3 +242,14 @@ class DrawerCabinet(composer.Entity):
     def front_y(self, physics) -> float:
         """World y of the cabinet's front plane (drawer face when closed)."""
         return float(physics.bind(self._body).xpos[1] - self.HALF_Y)
+
+
+def cup_outline(physics) -> np.ndarray:
+    """Points on the top and bottom rims of the cup's body cylinder (world, m): what the
+    camera framing checks project to see how large the cup is in the image."""
+    gid = physics.model.name2id("cup/cup_body", "geom")
+    radius, half = physics.model.geom_size[gid, :2]
+    angle = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    rim = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros_like(angle)], 1)
+    local = np.concatenate([rim + [0, 0, -half], rim + [0, 0, half]])
+    return physics.data.geom_xpos[gid] + local @ physics.data.geom_xmat[gid].reshape(3, 3).T
