@@ -46,6 +46,11 @@ DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # gripper z (approach) along world -
 RED = [0.62, 0.06, 0.06, 1]
 BLACK = [0.06, 0.06, 0.06, 1]
 GREY = [0.55, 0.55, 0.58, 1]
+# Fingers wear a visual-only sleeve in a colour nothing else in the lab has, wider than the
+# pad on its outer side: at 64x64 the grey pads were ~1 px wide and the world model's latent
+# did not record the gripper's opening at all (held-out R^2 of the finger opening ~0).
+FINGER_MARK = [0.9, 0.1, 0.85, 1]
+FINGER_MARK_HALF_WIDTH = 0.012
 
 
 def rpy_to_quat(rpy) -> np.ndarray:
@@ -114,6 +119,11 @@ class Sawyer(composer.Entity):
                        pos=[side * 0.007, 0, 0.032], rgba=GREY, mass=0.05,
                        friction=[1.6, 0.02, 0.002], condim=4, solref=[0.01, 1],
                        contype=1, conaffinity=1)
+            # inner face flush with the pad's (it never shows inside the cup), outer face wider
+            finger.add("geom", name=f"{name}_mark", type="box",
+                       size=[FINGER_MARK_HALF_WIDTH, 0.015, 0.030],
+                       pos=[side * FINGER_MARK_HALF_WIDTH, 0, 0.032], rgba=FINGER_MARK,
+                       mass=0.0, contype=0, conaffinity=0)
             self._fingers.append(finger)
             self._finger_joints.append(joint)
         self._tcp = gripper.add("site", name="tcp", pos=[0, 0, TCP_OFFSET], size=[0.006],
