@@ -7,12 +7,12 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test docs bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q $(TORCH_SPEC)
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q -e ".[dev,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -23,10 +23,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check avid_rl tests benchmarks launch
 	$(BIN)/lint-imports
+	$(BIN)/mkdocs build --strict --quiet --site-dir $$(mktemp -d)
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest
+
+# the documentation site, API reference from the docstrings included, into site/
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) outputs multirun .pytest_cache
+	rm -rf $(VENV) outputs multirun site .pytest_cache

@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from avid_rl import keys
 from avid_rl.envs.avid_env import make_env
+from avid_rl.loggers import make_logger
 from avid_rl.runs.components import (
     LatentModel,
     SimRobot,
@@ -68,7 +69,9 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     oracle = instantiate(cfg.oracle, **oracle_kwargs)
     initial = load_dataset(data, "robot_random").frames.to_tensordict()
     with StageWiseTrainer(env, model, classifiers, planner, oracle, algo, run_dir / "train",
-                          initial_data=initial) as trainer:
+                          initial_data=initial,
+                          logger=make_logger(cfg.get("logger"), "algorithm", run_dir / "train")
+                          ) as trainer:
         training = trainer.run()
     eval_env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
     result = evaluate(eval_env, model, classifiers, planner, algo, run_dir / "eval",

@@ -88,6 +88,10 @@ def validate_config(cfg: DictConfig) -> None:
 
         _check("method", lambda: build_runner(cfg.method))
     _check("task", lambda: _task(cfg))
+    if OmegaConf.select(cfg, "logger", default=None) is not None:
+        from avid_rl.loggers import check_logger
+
+        _check("logger", lambda: check_logger(cfg.logger))
 
 
 def _translator(cfg: DictConfig) -> Any:

@@ -12,6 +12,7 @@ defaults:
   - oracle: sim
   - algorithm: avid
   - method: avid
+  - logger: csv        # csv | tensorboard | wandb | mlflow (every training loop)
   - preset: quick
 
 seed: 0

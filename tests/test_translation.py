@@ -152,7 +152,8 @@ def test_checkpoint_round_trip_and_resume_matches_straight_run(tmp_path) -> None
         assert torch.allclose(p, resumed.state_dict()[name], atol=1e-6), name
     assert (tmp_path / "b" / "samples" / "epoch_001.png").is_file()
     assert (tmp_path / "b" / "samples" / "epoch_002.png").is_file()
-    rows = (tmp_path / "b" / "cyclegan" / "scalars" / "loss_G.csv").read_text().splitlines()
+    scalars = tmp_path / "b" / "cyclegan" / "scalars" / "cyclegan"
+    rows = (scalars / "loss_G.csv").read_text().splitlines()
     assert [int(r.split(",")[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
     # same out_dir, other network: refuse rather than mix weights
     other = _tiny_cfg(3)

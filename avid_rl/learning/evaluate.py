@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from avid_rl.files import atomic_write
 from avid_rl.learning.oracles import read_query_log, write_query_csv
 from avid_rl.learning.stagewise import (
     ATTEMPT_LOG,
@@ -371,17 +372,18 @@ def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> 
     stages = range(1, num_stages + 1)
     cols = ["trial", "seed", "stages_passed", *[f"stage{s}" for s in stages],
             *[f"first_step{s}" for s in stages], "tries", "steps", "unrecoverable", "wall_s"]
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        for t in trials:
-            first = t.first_step or [-1] * num_stages
-            w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
-                        *first, " ".join(map(str, t.tries)), t.steps, int(t.unrecoverable),
-                        f"{t.wall_s:.3f}"])
-    os.replace(tmp, path)
-    return path
+
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(cols)
+            for t in trials:
+                first = t.first_step or [-1] * num_stages
+                w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
+                            *first, " ".join(map(str, t.tries)), t.steps,
+                            int(t.unrecoverable), f"{t.wall_s:.3f}"])
+
+    return atomic_write(path, write)
 
 
 def format_table(rows: dict[str, EvalResult], task: str = "task",

@@ -29,6 +29,7 @@ import torch
 from tensordict import TensorDictBase
 
 from avid_rl import keys
+from avid_rl.files import atomic_write_text
 
 
 def stage_reached(predicates: torch.Tensor | np.ndarray, stage: int, reverse: bool = False,
@@ -123,9 +124,7 @@ class FeedbackOracle:
             if len(lines) < keep_lines:
                 raise ValueError(f"query log {str(path)!r} has {len(lines)} lines, checkpoint "
                                  f"expects at least {keep_lines}")
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text("".join(lines[:keep_lines]))
-            os.replace(tmp, path)
+            atomic_write_text(path, "".join(lines[:keep_lines]))
         self.log_path = path
         self._log = path.open("a")
 

@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from avid_rl.files import atomic_write_text
 from avid_rl.learning.evaluate import EvalResult, format_table
 
 
@@ -88,7 +89,4 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
         lines += [f"{k}: {v}" for k, v in config.items()]
         lines.append("```")
     path = run_dir / "report.md"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, "\n".join(lines) + "\n")

@@ -21,6 +21,7 @@ The trainer checkpoints after every attempt; a killed run resumes from there exa
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import shutil
@@ -37,6 +38,7 @@ from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import load_frames, save_frames
+from avid_rl.files import CHECKPOINT, atomic_write_text, save_checkpoint
 from avid_rl.learning.explore import explore_actions, query_schedule
 from avid_rl.learning.oracles import FeedbackOracle
 
@@ -96,6 +98,9 @@ class Classifiers(Protocol):
 
     def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
         """C_stage(latent [B, D]) in (0, 1), shape [B]."""
+
+    def log_prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
+        """log C_stage(latent [B, D]), shape [B], without saturating far from the goal."""
 
     def add_positives(self, stage: int, images: torch.Tensor) -> None:
         """Add labelled successes, uint8 images [n, H, W, 3], for ``stage``."""
@@ -228,12 +233,12 @@ def classifier_prob(classifiers: Classifiers, latent: torch.Tensor, stage: int) 
 
 
 def log_prob_reward(classifiers: Classifiers, stage: int) -> Callable[[torch.Tensor], torch.Tensor]:
-    """reward_fn for the planner: log C_stage, clamped away from log 0."""
+    """reward_fn for the planner: log C_stage, the classifier's own log-probability (a
+    ``log(clamp(C))`` would go flat wherever C < the clamp, i.e. far from the goal)."""
 
     def reward(latents: torch.Tensor) -> torch.Tensor:
         flat = latents.reshape(-1, latents.shape[-1])
-        p = classifiers.prob(flat, stage).reshape(latents.shape[:-1])
-        return torch.log(p.clamp_min(1e-6))
+        return classifiers.log_prob(flat, stage).reshape(latents.shape[:-1])
 
     return reward
 
@@ -262,7 +267,6 @@ class _Intervention(Exception):
     """Raised inside an attempt when the env turned unrecoverable and was reset by 'a person'."""
 
 
-CHECKPOINT = "checkpoint.pt"
 QUERY_LOG = "queries.jsonl"
 ATTEMPT_LOG = "attempts.jsonl"
 DATA_DIR = "online_data"
@@ -289,6 +293,9 @@ class StageWiseTrainer:
             ``False`` (start over, deleting this run's online data and logs).
         step_callback: called as ``step_callback(trainer)`` after every env step (progress
             hooks, tests that simulate a crash).
+        logger: a TorchRL logger: ``algorithm/*`` scalars per attempt (C at its end, the
+            highest C seen, images, key presses) and ``classifiers/loss_stage<i>`` per
+            retraining; ``None`` logs to ``attempts.jsonl`` only.
 
     Online frames have keys ``pixels``, ``action`` (taken at that frame), ``episode`` (a new
     one after each env reset), ``step``, ``stage`` (the stage whose classifier drove that
@@ -299,13 +306,15 @@ class StageWiseTrainer:
     def __init__(self, env: Env, model: Model, classifiers: Classifiers, planner: Planner,
                  oracle: FeedbackOracle, cfg: AlgorithmConfig, run_dir: str | os.PathLike,
                  initial_data: TensorDict | None = None, resume: bool | str = "auto",
-                 step_callback: Callable[[StageWiseTrainer], None] | None = None) -> None:
+                 step_callback: Callable[[StageWiseTrainer], None] | None = None,
+                 logger: Any = None) -> None:
         self.env, self.model, self.classifiers, self.planner = env, model, classifiers, planner
         self.oracle, self.cfg = oracle, cfg
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.initial_data = initial_data
         self.step_callback = step_callback
+        self.logger = logger
         self.num_stages = int(env.num_stages)
         self.action_dim = int(env.action_dim)
         if self.num_stages < 1:
@@ -590,9 +599,13 @@ class StageWiseTrainer:
         images = pool.get(keys.PIXELS) if pool.shape[0] else self._current[0][None, :0]
         # every stored image (instruction, goal, negatives, pool) is encoded by the encoder
         # just fine-tuned: latents are derived here, never kept
-        self.classifiers.fit(encode=self.model.encode, negatives_pool=images,
-                             steps=r.classifier_steps)
+        losses = self.classifiers.fit(encode=self.model.encode, negatives_pool=images,
+                                      steps=r.classifier_steps)
         c["retrains"] += 1
+        if self.logger is not None and isinstance(losses, dict):
+            for stage, loss in losses.items():
+                self.logger.log_scalar(f"classifiers/loss_stage{stage}", float(loss),
+                                       step=c["retrains"])
         return True
 
     # -- data ----------------------------------------------------------------------------------
@@ -640,6 +653,12 @@ class StageWiseTrainer:
         self._attempt_log.write(json.dumps(rec) + "\n")
         self._attempt_log.flush()
         self.counters["attempt_log_lines"] += 1
+        if self.logger is not None:
+            for name in ("prob", "max_prob", "images", "queries"):
+                value = float(rec[name])
+                if math.isfinite(value):
+                    self.logger.log_scalar(f"algorithm/{name}", value, step=attempt_index)
+            self.logger.log_scalar("algorithm/stage", float(goal), step=attempt_index)
 
     def _wall(self) -> float:
         return self.wall_s + (time.monotonic() - self._t0)
@@ -710,12 +729,7 @@ class StageWiseTrainer:
             "config": json.dumps(asdict(self.cfg)),
         }
         path = self.run_dir / CHECKPOINT
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(state_dict, tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        return path
+        return save_checkpoint(state_dict, path)
 
     def _load(self, path: Path) -> None:
         ck = torch.load(path, weights_only=True)
@@ -775,9 +789,7 @@ def _truncate_lines(path: Path, keep: int) -> None:
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
     if len(lines) < keep:
         raise ValueError(f"{str(path)!r} has {len(lines)} lines, checkpoint expects {keep}")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(lines[:keep]))
-    os.replace(tmp, path)
+    atomic_write_text(path, "".join(lines[:keep]))
 
 
 def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:

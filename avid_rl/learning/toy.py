@@ -159,6 +159,9 @@ class KernelClassifiers(nn.Module):
         pool = self._kernel(z, self.pool) / max(1, self.pool.shape[0])
         return p / (p + n + self.pool_weight * pool + self.background)
 
+    def log_prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
+        return torch.log(self.prob(latent, stage).clamp_min(1e-12))
+
     def _latents(self, images: torch.Tensor) -> torch.Tensor:
         if images.numel() == 0:
             return torch.zeros(0, 1)

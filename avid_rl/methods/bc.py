@@ -15,6 +15,7 @@ import torch
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import save_checkpoint
 from avid_rl.methods.common import (
     ConvPolicyNet,
     DataBudget,
@@ -25,7 +26,6 @@ from avid_rl.methods.common import (
     cfg_select,
     fit_policy,
     require_dataset,
-    save_checkpoint,
     transition_index,
 )
 
@@ -64,7 +64,7 @@ class BCRunner(MethodRunner):
         losses = fit_policy(net, pixels, actions, steps=self.train_steps,
                             batch_size=self.batch_size, lr=self.lr, loss=self.loss,
                             seed=int(cfg_select(cfg, "seed", 0)), augment_pad=self.augment_pad,
-                            desc="bc")
+                            desc="bc", logger=self.logger)
         save_checkpoint(net.state_dict(), out_dir / "policy.pt")
         return Trained(NetPolicy(net), DataBudget(demo=len(demos)),
                        extra={"final_loss": losses[-1] if losses else None,

@@ -18,10 +18,11 @@ from typing import Any
 
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import save_checkpoint
+from avid_rl.fitting import fit_minibatches
 from avid_rl.methods.common import (
     ConvPolicyNet,
     ConvTrunk,
@@ -35,7 +36,6 @@ from avid_rl.methods.common import (
     eval_seeds,
     fit_policy,
     require_dataset,
-    save_checkpoint,
     to_net,
     transition_index,
 )
@@ -79,24 +79,18 @@ def transitions(frames: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
 
 
 def fit_inverse(model: InverseModel, obs: torch.Tensor, actions: torch.Tensor,
-                next_obs: torch.Tensor, *, steps: int, batch_size: int, lr: float, seed: int
-                ) -> list[float]:
+                next_obs: torch.Tensor, *, steps: int, batch_size: int, lr: float, seed: int,
+                logger: object | None = None) -> list[float]:
     """MSE regression of the taken action from the transition it caused."""
     if obs.shape[0] == 0:
         raise ValueError("inverse model needs at least one transition")
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    losses = []
-    model.train()
-    for _ in tqdm(range(int(steps)), desc="inverse model", unit="step", leave=False):
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
         idx = torch.randint(0, obs.shape[0], (min(batch_size, obs.shape[0]),), generator=gen)
-        loss = nn.functional.mse_loss(model(pair_input(obs[idx], next_obs[idx])), actions[idx])
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-    model.eval()
-    return losses
+        return nn.functional.mse_loss(model(pair_input(obs[idx], next_obs[idx])), actions[idx])
+
+    return fit_minibatches(model, batch_loss, steps=steps, lr=lr, seed=seed,
+                           name="bco_inverse", logger=logger)
 
 
 class BCORunner(MethodRunner):
@@ -148,12 +142,12 @@ class BCORunner(MethodRunner):
         for it in range(self.online_iterations + 1):
             inv_losses = fit_inverse(inverse, inv_obs, inv_act, inv_next,
                                      steps=self.inverse_steps, batch_size=self.batch_size,
-                                     lr=self.lr, seed=seed + it)
+                                     lr=self.lr, seed=seed + it, logger=self.logger)
             inferred = inverse.infer(d_obs, d_next)
             pol_losses = fit_policy(policy_net, d_obs, inferred, steps=self.policy_steps,
                                     batch_size=self.batch_size, lr=self.lr, loss=self.loss,
                                     seed=seed + 1000 + it, augment_pad=self.augment_pad,
-                                    desc=f"{self.name} policy")
+                                    desc=f"{self.name}_policy", logger=self.logger)
             history.append({"iteration": it, "inverse_loss": inv_losses[-1],
                             "policy_loss": pol_losses[-1]})
             if it == self.online_iterations or self.online_episodes == 0:

@@ -26,12 +26,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
-from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, check_writable, episode_bounds
+from avid_rl.fitting import fit_minibatches
 from avid_rl.learning.evaluate import TrialResult, evaluate_policy
 from avid_rl.learning.stagewise import AlgorithmConfig, algorithm_config
+from avid_rl.loggers import make_logger
 from avid_rl.runs.results import (
     DataBudget,
     build_results,
@@ -305,26 +306,19 @@ def regression_loss(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Ten
 
 def fit_policy(net: ConvPolicyNet, obs: torch.Tensor, actions: torch.Tensor, *, steps: int,
                batch_size: int, lr: float, loss: str, seed: int, augment_pad: int = 0,
-               desc: str = "bc") -> list[float]:
+               desc: str = "bc", logger: object | None = None) -> list[float]:
     """Behavioural cloning of ``actions [N, 4]`` from uint8 ``obs [N, H, W, 3]``."""
     if obs.shape[0] != actions.shape[0] or obs.shape[0] == 0:
         raise ValueError(f"need as many (>0) observations as actions, got {obs.shape[0]} and "
                          f"{actions.shape[0]}")
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    losses = []
-    net.train()
-    for _ in tqdm(range(int(steps)), desc=desc, unit="step", leave=False):
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
         idx = torch.randint(0, obs.shape[0], (min(batch_size, obs.shape[0]),), generator=gen)
-        x = random_shift(to_net(obs[idx]), augment_pad, gen)
-        mean, log_std = net(x)
-        value = regression_loss(mean, log_std, actions[idx].float(), loss)
-        opt.zero_grad(set_to_none=True)
-        value.backward()
-        opt.step()
-        losses.append(float(value.detach()))
-    net.eval()
-    return losses
+        mean, log_std = net(random_shift(to_net(obs[idx]), augment_pad, gen))
+        return regression_loss(mean, log_std, actions[idx].float(), loss)
+
+    return fit_minibatches(net, batch_loss, steps=steps, lr=lr, seed=seed, name=desc,
+                           logger=logger)
 
 
 class NetPolicy:
@@ -344,15 +338,6 @@ class NetPolicy:
         if self.noise_std > 0:
             action = action + self.noise_std * torch.randn(action.shape, generator=self.gen)
         return action.clamp(-1, 1)
-
-
-def save_checkpoint(state: Mapping[str, Any], path: str | os.PathLike) -> Path:
-    """``torch.save`` to a temp file then ``os.replace`` (``weights_only`` loadable)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(dict(state), tmp)
-    os.replace(tmp, path)
-    return path
 
 
 # --------------------------------------------------------------------------- the runner
@@ -417,6 +402,7 @@ class MethodRunner:
         self.assumptions = check_assumptions(assumptions or {}, self.name)
         self.eval_cfg = dict(eval or {})
         self.seed_offset = int(seed_offset)
+        self.logger: Any = None  # the run's TorchRL logger (cfg.logger), set by run()
 
     # -- subclass API
     def train(self, cfg: Any, datasets: Mapping[str, FrameDataset], out_dir: Path, *,
@@ -461,6 +447,7 @@ class MethodRunner:
                       assumptions=self.assumptions)
         num_stages = int(cfg_select(cfg, "task.num_stages", 0) or 0)
         try:
+            self.logger = make_logger(cfg_select(cfg, "logger", None), self.name, out)
             factory = env_factory or default_env_factory(cfg)
             env = factory(seed)
             num_stages = int(env.num_stages)

@@ -19,10 +19,11 @@ from typing import Any
 
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import save_checkpoint
+from avid_rl.fitting import fit_minibatches
 from avid_rl.methods.bco import transitions
 from avid_rl.methods.common import (
     ConvTrunk,
@@ -34,7 +35,6 @@ from avid_rl.methods.common import (
     pixels_of,
     random_shift,
     require_dataset,
-    save_checkpoint,
     to_net,
     translate_frames,
 )
@@ -105,49 +105,38 @@ def instruction_frames(pixels: torch.Tensor, instruction: torch.Tensor, num_stag
 
 def fit_classifiers(clf: PixelStageClassifiers, positives: Mapping[int, torch.Tensor],
                     negatives: torch.Tensor, *, steps: int, batch_size: int, lr: float,
-                    augment_pad: int, seed: int) -> list[float]:
+                    augment_pad: int, seed: int, logger: object | None = None) -> list[float]:
     """Balanced BCE per head: ``positives[i]`` vs random robot frames (uint8)."""
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(clf.parameters(), lr=lr)
     half = max(1, batch_size // 2)
-    losses = []
-    clf.train()
-    for _ in tqdm(range(int(steps)), desc="pixel classifiers", unit="step", leave=False):
-        total = 0.0
+    y = torch.cat([torch.ones(half), torch.zeros(half)])
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
+        total = torch.zeros(())
         for i, pos in positives.items():
             p = pos[torch.randint(0, pos.shape[0], (half,), generator=gen)]
             n = negatives[torch.randint(0, negatives.shape[0], (half,), generator=gen)]
             x = random_shift(to_net(torch.cat([p, n])), augment_pad, gen)
-            y = torch.cat([torch.ones(half), torch.zeros(half)])
             total = total + nn.functional.binary_cross_entropy_with_logits(clf.logits(x)[:, i], y)
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        opt.step()
-        losses.append(float(total.detach()))
-    clf.eval()
-    return losses
+        return total
+
+    return fit_minibatches(clf, batch_loss, steps=steps, lr=lr, seed=seed,
+                           name="pixel_classifiers", logger=logger)
 
 
 def fit_dynamics(model: PixelDynamics, obs: torch.Tensor, actions: torch.Tensor,
-                 next_obs: torch.Tensor, *, steps: int, batch_size: int, lr: float, seed: int
-                 ) -> list[float]:
+                 next_obs: torch.Tensor, *, steps: int, batch_size: int, lr: float, seed: int,
+                 logger: object | None = None) -> list[float]:
     """MSE next-frame regression on random robot transitions."""
     if obs.shape[0] == 0:
         raise ValueError("pixel dynamics needs at least one transition")
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    losses = []
-    model.train()
-    for _ in tqdm(range(int(steps)), desc="pixel dynamics", unit="step", leave=False):
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
         idx = torch.randint(0, obs.shape[0], (min(batch_size, obs.shape[0]),), generator=gen)
-        pred = model(to_net(obs[idx]), actions[idx])
-        loss = nn.functional.mse_loss(pred, to_net(next_obs[idx]))
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-    model.eval()
-    return losses
+        return nn.functional.mse_loss(model(to_net(obs[idx]), actions[idx]),
+                                      to_net(next_obs[idx]))
+
+    return fit_minibatches(model, batch_loss, steps=steps, lr=lr, seed=seed,
+                           name="pixel_dynamics", logger=logger)
 
 
 class PixelCEM:
@@ -250,7 +239,8 @@ class PixelSpaceRunner(MethodRunner):
         size = int(obs.shape[-2])
         dyn = PixelDynamics(4, self.channels)
         dyn_losses = fit_dynamics(dyn, obs, act, nxt, steps=self.dynamics_steps,
-                                  batch_size=self.batch_size, lr=self.lr, seed=seed)
+                                  batch_size=self.batch_size, lr=self.lr, seed=seed,
+                                  logger=self.logger)
         instr = torch.as_tensor(human.frames.get(keys.INSTRUCTION))
         marked = instr >= 0
         translated = translate_frames(human.frames[marked], translator)
@@ -258,7 +248,8 @@ class PixelSpaceRunner(MethodRunner):
         clf = PixelStageClassifiers(num_stages, self.channels, self.hidden, size)
         clf_losses = fit_classifiers(clf, positives, pixels_of(random),
                                      steps=self.classifier_steps, batch_size=self.batch_size,
-                                     lr=self.lr, augment_pad=self.augment_pad, seed=seed + 1)
+                                     lr=self.lr, augment_pad=self.augment_pad, seed=seed + 1,
+                                     logger=self.logger)
         save_checkpoint({"dynamics": dyn.state_dict(), "classifiers": clf.state_dict()},
                         out_dir / "pixel_space.pt")
         planner = PixelCEM(dyn, clf, seed=seed, **self.planner_cfg)

@@ -63,6 +63,7 @@ def resolve_translator(cfg: DictConfig, datasets: dict[str, Any] | None = None,
     random human + human demo frames vs random robot frames (``translator.train``), under
     ``out_dir/cyclegan``.
     """
+    from avid_rl.loggers import make_logger
     from avid_rl.runs import phases
     from avid_rl.translation import build_translator, train_cyclegan
 
@@ -86,7 +87,10 @@ def resolve_translator(cfg: DictConfig, datasets: dict[str, Any] | None = None,
     out = Path(out_dir or ".") / "cyclegan"
     model = train_cyclegan(torch.cat([torch.as_tensor(h) for h in human]),
                            torch.as_tensor(datasets["robot_random"].frames.get("pixels")),
-                           OmegaConf.to_container(node, resolve=True), out, device="cpu")
+                           OmegaConf.to_container(node, resolve=True), out,
+                           device=str(OmegaConf.select(cfg, "device", default="cpu")),
+                           logger=make_logger(OmegaConf.select(cfg, "logger", default=None),
+                                              "cyclegan", out))
     return model.eval(), f"{name} (trained in {out})"
 
 

@@ -22,10 +22,11 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import save_checkpoint
+from avid_rl.fitting import fit_minibatches
 from avid_rl.methods.common import (
     ConvTrunk,
     DataBudget,
@@ -39,7 +40,6 @@ from avid_rl.methods.common import (
     pixels_of,
     random_shift,
     require_dataset,
-    save_checkpoint,
     to_net,
 )
 
@@ -90,24 +90,18 @@ def sample_triplets(videos: Sequence[tuple[int, int]], n: int, pos_window: int, 
 
 def fit_tcn(net: TCNEmbedding, pixels: torch.Tensor, videos: Sequence[tuple[int, int]], *,
             steps: int, batch_size: int, lr: float, margin: float, pos_window: int,
-            neg_gap: int, augment_pad: int, seed: int) -> list[float]:
+            neg_gap: int, augment_pad: int, seed: int, logger: object | None = None
+            ) -> list[float]:
     """Triplet-margin training of ``phi`` on uint8 ``pixels`` cut into ``videos``."""
-    gen = torch.Generator().manual_seed(int(seed))
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
     loss_fn = nn.TripletMarginLoss(margin=margin)
-    losses = []
-    net.train()
-    for _ in tqdm(range(int(steps)), desc="tcn", unit="step", leave=False):
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
         a, p, n = sample_triplets(videos, batch_size, pos_window, neg_gap, gen)
         x = random_shift(to_net(pixels[torch.cat([a, p, n])]), augment_pad, gen)
-        ea, ep, en = net(x).split(batch_size)
-        loss = loss_fn(ea, ep, en)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-    net.eval()
-    return losses
+        return loss_fn(*net(x).split(batch_size))
+
+    return fit_minibatches(net, batch_loss, steps=steps, lr=lr, seed=seed, name="tcn",
+                           logger=logger)
 
 
 def demo_targets(net: TCNEmbedding, pixels: torch.Tensor, videos: Sequence[tuple[int, int]]
@@ -230,7 +224,7 @@ class TCNRunner(MethodRunner):
         tcn_losses = fit_tcn(tcn, torch.cat([h_pix, r_pix]), videos, steps=self.tcn_steps,
                              batch_size=self.batch_size, lr=self.lr, margin=self.margin,
                              pos_window=self.pos_window, neg_gap=self.neg_gap,
-                             augment_pad=self.augment_pad, seed=seed)
+                             augment_pad=self.augment_pad, seed=seed, logger=self.logger)
         save_checkpoint(tcn.state_dict(), out_dir / "tcn.pt")
         targets = demo_targets(tcn, h_pix, h_videos)
 
@@ -241,7 +235,8 @@ class TCNRunner(MethodRunner):
             wm_stats = {"source": "pipeline world_model phase"}
         else:
             model = WorldModel(image_size=size, action_dim=4, **self.world_model_cfg)
-            wm_stats = train_world_model(model, robot, wm_train, out_dir / "world_model")
+            wm_stats = train_world_model(model, robot, wm_train, out_dir / "world_model",
+                                         logger=self.logger)
         model.eval()
         for p in model.parameters():
             p.requires_grad_(False)
@@ -264,7 +259,7 @@ class TCNRunner(MethodRunner):
             steps_done += self.online_train_steps
             wm_stats = train_world_model(model, robot, {**wm_train, "steps": steps_done,
                                                         "resume": True},
-                                         out_dir / "world_model")
+                                         out_dir / "world_model", logger=self.logger)
             model.eval()
             for p in model.parameters():
                 p.requires_grad_(False)

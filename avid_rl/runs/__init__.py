@@ -11,11 +11,10 @@ from avid_rl.runs.results import (
     RESULTS_FILE,
     TRIALS_FILE,
     DataBudget,
-    atomic_write_text,
     build_results,
     check_assumptions,
     write_results,
 )
 
 __all__ = ["ASSUMPTION_KEYS", "RESULTS_FILE", "TRIALS_FILE", "DataBudget",
-           "atomic_write_text", "build_results", "check_assumptions", "write_results"]
+           "build_results", "check_assumptions", "write_results"]

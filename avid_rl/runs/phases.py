@@ -25,6 +25,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import atomic_write_text, save_checkpoint
+from avid_rl.loggers import make_logger
 from avid_rl.runs.components import build_classifiers, build_world_model, to_plain
 
 log = logging.getLogger("avid_rl")
@@ -99,9 +101,7 @@ class Phase:
             if not any(p.is_file() for p in self.dir.rglob("*")):
                 shutil.rmtree(self.dir, ignore_errors=True)
             raise
-        tmp = self.dir / (DONE_FILE + ".tmp")
-        tmp.write_text(json.dumps(summary, indent=2, default=str))
-        tmp.replace(self.dir / DONE_FILE)
+        atomic_write_text(self.dir / DONE_FILE, json.dumps(summary, indent=2, default=str))
         return summary
 
 
@@ -145,7 +145,8 @@ def translator_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
         human = torch.cat([load_dataset(data, "human_demos").frames.get(keys.PIXELS),
                            load_dataset(data, "human_random").frames.get(keys.PIXELS)])
         robot = load_dataset(data, "robot_random").frames.get(keys.PIXELS)
-        train_cyclegan(human, robot, to_plain(cfg.translator), out, device=cfg.device)
+        train_cyclegan(human, robot, to_plain(cfg.translator), out, device=cfg.device,
+                       logger=make_logger(cfg.get("logger"), "cyclegan", out))
         return {"name": name, "checkpoint": str(out), "human_images": human.shape[0],
                 "robot_images": robot.shape[0]}
 
@@ -207,7 +208,8 @@ def world_model_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
     def run(out: Path) -> dict[str, Any]:
         train, held = _split_episodes(load_dataset(data, "robot_random"))
         model = build_world_model(cfg)
-        metrics = train_world_model(model, train, to_plain(cfg.world_model.train), out)
+        metrics = train_world_model(model, train, to_plain(cfg.world_model.train), out,
+                                    logger=make_logger(cfg.get("logger"), "world_model", out))
         save_world_model(model, out / "model.pt")
         k = min(int(cfg.world_model.train.prediction_k), int(held.frames.get(keys.STEP).max()))
         evaluation = evaluate_world_model(model, held, k=k)
@@ -249,10 +251,13 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
                 classifiers.add_negatives(stage, images)
         robot = load_dataset(data, "robot_random").frames
         pixels = robot.get(keys.PIXELS).contiguous()
-        classifiers.fit(encode=lambda px: encode(world_model, px),
-                        steps=int(cfg.classifier.train.steps), negatives_pool=pixels)
+        losses = classifiers.fit(encode=lambda px: encode(world_model, px),
+                                 steps=int(cfg.classifier.train.steps), negatives_pool=pixels)
+        logger = make_logger(cfg.get("logger"), "classifiers", out)
+        for stage, loss in losses.items():
+            logger.log_scalar(f"classifiers/loss_stage{stage}", loss, step=0)
         latents = encode(world_model, pixels)
-        torch.save(classifiers.state_dict(), out / "classifiers.pt")
+        save_checkpoint(classifiers.state_dict(), out / "classifiers.pt")
         predicates = robot.get(keys.STATE).get("predicates").bool()
         labels = torch.cat([~predicates.any(-1, keepdim=True), predicates], -1)
         threshold = float(cfg.classifier.train.threshold)

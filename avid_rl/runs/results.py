@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from avid_rl.data.storage import check_writable
+from avid_rl.files import atomic_write_text
 from avid_rl.learning.evaluate import (
     PROTOCOL_VERSION,
     TrialResult,
@@ -80,15 +81,6 @@ def build_results(*, method: str, task: str, preset: str, seed: int, num_stages:
     if extra:
         out["extra"] = dict(extra)
     return out
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file and a rename: never half a file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
 
 
 def write_results(out_dir: str | os.PathLike, results: Mapping[str, Any],

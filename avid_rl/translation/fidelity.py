@@ -19,6 +19,8 @@ from typing import Any
 
 import torch
 
+from avid_rl.files import atomic_write
+
 FIELDS = ["translator", "n", "l1", "psnr_db", "stage_agreement"]
 
 
@@ -83,12 +85,14 @@ def fidelity_report(human: torch.Tensor, paired: torch.Tensor,
         rows.append(row)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=FIELDS)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v)
-                             for k, v in row.items()})
-    os.replace(tmp, path)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=FIELDS)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v)
+                                 for k, v in row.items()})
+
+    atomic_write(path, write)
     return rows

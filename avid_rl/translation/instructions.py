@@ -16,6 +16,7 @@ import torch
 from tensordict import TensorDictBase
 
 from avid_rl import keys
+from avid_rl.files import save_figure
 from avid_rl.translation.translators import apply_translator
 
 
@@ -107,10 +108,8 @@ def save_instruction_figure(frames: TensorDictBase, translate: Callable,
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 

@@ -11,9 +11,10 @@ random shifts (pad then crop) and small brightness/contrast jitter; flips are of
 default because they would mirror the scene layout.
 
 ``train_cyclegan`` writes into ``out_dir``: ``checkpoint.pt`` (every epoch, atomically),
-``samples/epoch_XXX.png`` (rows: human | translated | reconstructed) and CSV loss logs
-(``cyclegan/scalars/*.csv``, through TorchRL's ``CSVLogger``). Rerunning with the same
-``out_dir`` resumes after the last finished epoch.
+``samples/epoch_XXX.png`` (rows: human | translated | reconstructed) and the loss scalars
+(``cyclegan/loss_G``, ... through a TorchRL logger; by default a ``CSVLogger`` writing
+``cyclegan/scalars/cyclegan/*.csv``). Rerunning with the same ``out_dir`` resumes after the
+last finished epoch.
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from avid_rl import keys
+from avid_rl.files import CHECKPOINT, save_checkpoint, save_figure
 from avid_rl.translation.networks import CycleGAN, ImagePool, to_float, to_uint8
 
-CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
 
 DEFAULT_BUILD: dict[str, Any] = {
@@ -294,15 +295,6 @@ class CycleGANTrainer:
         torch.set_rng_state(state["torch_rng"])
 
 
-def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
-    """torch.save to a temporary sibling, then ``os.replace`` (never a half-written file)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-    return path
-
-
 def load_translator(path: str | os.PathLike, device: str | torch.device = "cpu") -> CycleGAN:
     """A trained :class:`CycleGAN` (eval mode) from a checkpoint file or a training out_dir."""
     path = Path(path)
@@ -344,16 +336,18 @@ def save_sample_grid(model: CycleGAN, human: torch.Tensor, path: str | os.PathLi
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
+    save_figure(fig, path, dpi=80)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
 def train_cyclegan(human: Any, robot: Any, cfg: Any = None, out_dir: str | os.PathLike = "cyclegan",
-                   device: str | torch.device | None = None, progress: bool = True) -> CycleGAN:
+                   device: str | torch.device | None = None, progress: bool = True,
+                   logger: Any = None) -> CycleGAN:
     """Train (or resume) a human->robot CycleGAN and return it in eval mode.
+
+    Scalars (``cyclegan/loss_G``, ...) go to ``logger`` (a TorchRL logger; default a
+    ``CSVLogger`` under ``out_dir``).
 
     ``human``/``robot`` are uint8 ``[N, 64, 64, 3]`` tensors, frame TensorDicts, FrameDatasets
     or dataset paths; ``cfg`` is the translator config (``{"build": ..., "train": ...}``, see
@@ -388,9 +382,10 @@ def train_cyclegan(human: Any, robot: Any, cfg: Any = None, out_dir: str | os.Pa
         trainer.load_state_dict(state)
         start_epoch, step = int(state["epoch"]), int(state["step"])
 
-    from torchrl.record.loggers import CSVLogger
+    if logger is None:
+        from torchrl.record.loggers import CSVLogger
 
-    logger = CSVLogger(exp_name="cyclegan", log_dir=str(out_dir))
+        logger = CSVLogger(exp_name="cyclegan", log_dir=str(out_dir))
     epochs, bs = int(train["epochs"]), int(train["batch_size"])
     steps_per_epoch = train["steps_per_epoch"] or math.ceil(
         max(len(human_px), len(robot_px)) / bs)
@@ -419,8 +414,9 @@ def train_cyclegan(human: Any, robot: Any, cfg: Any = None, out_dir: str | os.Pa
                 bar.update(1)
                 if step % int(train["log_every"]) == 0 or step == 1:
                     for k, v in losses.items():
-                        logger.log_scalar(k, v, step=step)
-                    logger.log_scalar("lr", trainer.opt_G.param_groups[0]["lr"], step=step)
+                        logger.log_scalar(f"cyclegan/{k}", v, step=step)
+                    logger.log_scalar("cyclegan/lr", trainer.opt_G.param_groups[0]["lr"],
+                                      step=step)
                     bar.set_postfix(G=f"{losses['loss_G']:.3f}", D=f"{losses['loss_D']:.3f}",
                                     ep=epoch + 1)
             trainer.sched_G.step()
@@ -432,7 +428,7 @@ def train_cyclegan(human: Any, robot: Any, cfg: Any = None, out_dir: str | os.Pa
             state = trainer.state_dict()
             state.update(config={"name": full["name"], "build": build, "train": train},
                          epoch=epoch + 1, step=step, format=CHECKPOINT_FORMAT)
-            save_checkpoint(ckpt_path, state)
+            save_checkpoint(state, ckpt_path)
     finally:
         bar.close()
     model.eval()

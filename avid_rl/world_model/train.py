@@ -27,10 +27,10 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from avid_rl import keys  # noqa: E402
 from avid_rl.data.storage import FrameDataset, check_writable  # noqa: E402
+from avid_rl.files import CHECKPOINT, save_checkpoint, save_figure
 from avid_rl.world_model.loss import WorldModelLoss  # noqa: E402
 from avid_rl.world_model.model import WorldModel  # noqa: E402
 
-CHECKPOINT = "checkpoint.pt"
 DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, overshoot=0.0, log_every=10,
@@ -49,19 +49,10 @@ def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
     return merged
 
 
-def atomic_save(obj: Any, path: str | os.PathLike) -> Path:
-    """``torch.save`` to a temp file and ``os.replace`` it, so a crash never truncates ``path``."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-    return path
-
-
 def save_world_model(model: WorldModel, path: str | os.PathLike, **extra: Any) -> Path:
     """Write ``{"model": state_dict, "model_config": ..., **extra}`` atomically."""
-    return atomic_save({"model": model.state_dict(), "model_config": dict(model.config), **extra},
-                       path)
+    state = {"model": model.state_dict(), "model_config": dict(model.config), **extra}
+    return save_checkpoint(state, path)
 
 
 def load_world_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"
@@ -160,10 +151,8 @@ def _grid(rows: list[torch.Tensor], labels: list[str], path: str | os.PathLike, 
         side.set_visible(False)
     fig.suptitle(title, fontsize=8)
     path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
+    save_figure(fig, path, dpi=80)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
