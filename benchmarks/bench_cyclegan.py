@@ -1,7 +1,7 @@
 """CycleGAN training throughput and fidelity-per-wall-time: default vs reference config.
 
 Both configurations train for the same wall time on the same synthetic *paired* domain
-(avid_rl.translation.synthetic.paired_scenes: a skin-toned hand vs a grey gripper at the same
+(avid_rl.testing.paired_scenes.paired_scenes: a skin-toned hand vs a grey gripper at the same
 place in the same scene; trained unpaired), each in its own subprocess so peak memory is its
 own. Reported: image pairs/s, steps, L1 and PSNR of G(human) against the known robot image
 on 128 held-out scenes, peak RSS. The reference is the CycleGAN paper's size (ResNet 6 blocks,
@@ -28,8 +28,8 @@ from omegaconf import OmegaConf
 
 import avid_rl  # noqa: F401  (import order)
 from avid_rl import config_dir
+from avid_rl.testing.paired_scenes import paired_scenes
 from avid_rl.translation.fidelity import l1_error, psnr
-from avid_rl.translation.synthetic import paired_scenes
 from avid_rl.translation.train import CycleGANTrainer, build_cyclegan, resolve_config
 
 

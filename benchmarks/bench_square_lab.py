@@ -22,8 +22,9 @@ import tempfile
 
 import torch
 
-from avid_rl.world_model import StageClassifiers, WorldModel, moving_square_dataset
-from avid_rl.world_model.synthetic import render_squares
+from avid_rl.testing import moving_square_dataset
+from avid_rl.testing.moving_square import render_squares
+from avid_rl.world_model import StageClassifiers, WorldModel
 from avid_rl.world_model.train import train_world_model
 
 SIZE, SIDE, STEP_PX = 32, 5, 4.0

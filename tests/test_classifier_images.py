@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from avid_rl.world_model import StageClassifiers, WorldModel, moving_square_dataset
+from avid_rl.testing import moving_square_dataset
+from avid_rl.world_model import StageClassifiers, WorldModel
 from avid_rl.world_model.train import save_world_model, train_world_model
 
 ALPHA = 0.8
@@ -85,7 +86,8 @@ def test_checkpoint_keeps_images_and_a_fresh_process_refits(setting: dict) -> No
     assert state["_extra_state"]["positives_1"].dtype == torch.uint8  # images, not latents
     script = f"""
 import torch
-from avid_rl.world_model import StageClassifiers, moving_square_dataset
+from avid_rl.testing import moving_square_dataset
+from avid_rl.world_model import StageClassifiers
 from avid_rl.world_model.train import load_world_model
 torch.set_num_threads(1)
 model = load_world_model({str(tmp / 'model.pt')!r})

@@ -13,8 +13,8 @@ from avid_rl import config_dir
 from avid_rl.fitting import fit_minibatches
 from avid_rl.learning.oracles import SimOracle
 from avid_rl.learning.stagewise import AlgorithmConfig, StageWiseTrainer
-from avid_rl.learning.toy import make_toy
 from avid_rl.loggers import make_logger
+from avid_rl.testing.toy import make_toy
 
 
 def logger_cfg(name: str):

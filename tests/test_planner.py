@@ -20,13 +20,7 @@ GAIN = 0.1
 OPT = torch.tensor([0.5, -0.3, 0.7, 0.0])  # the optimal first action from z0 = 0
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on a shared 2-core machine, 2 threads thrash (8x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 

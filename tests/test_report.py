@@ -25,7 +25,7 @@ from avid_rl.learning.evaluate import (
 from avid_rl.learning.oracles import SimOracle
 from avid_rl.learning.report import write_report
 from avid_rl.learning.stagewise import AlgorithmConfig, StageWiseTrainer
-from avid_rl.learning.toy import make_toy
+from avid_rl.testing.toy import make_toy
 
 
 def test_wilson_interval_values() -> None:

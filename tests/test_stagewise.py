@@ -27,7 +27,7 @@ from avid_rl.learning.stagewise import (
     StageWiseTrainer,
     load_checkpoint,
 )
-from avid_rl.learning.toy import KernelClassifiers, LineSearchPlanner, PointModel, make_toy
+from avid_rl.testing.toy import KernelClassifiers, LineSearchPlanner, PointModel, make_toy
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -18,6 +18,7 @@ from torchrl.envs.utils import check_env_specs
 import avid_rl  # noqa: F401
 from avid_rl import config_dir, keys
 from avid_rl.data.storage import save_frames
+from avid_rl.testing.paired_scenes import paired_scenes, two_colour
 from avid_rl.translation import (
     CycleGAN,
     CycleGANTranslate,
@@ -33,7 +34,6 @@ from avid_rl.translation import (
     train_cyclegan,
 )
 from avid_rl.translation import train as train_mod
-from avid_rl.translation.synthetic import paired_scenes, two_colour
 from avid_rl.translation.translators import PAIRED_STATE
 
 torch.set_num_threads(1)

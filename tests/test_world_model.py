@@ -39,13 +39,7 @@ TRAIN = dict(steps=40, batch_size=8, seq_len=6, log_every=5, checkpoint_every=20
              image_every=1000, prediction_k=4, num_pictures=2, pictures=False)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on a shared 2-core machine, 2 threads thrash (8x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 

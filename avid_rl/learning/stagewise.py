@@ -5,7 +5,7 @@ reverse back to the initial state, and repeats whole passes until the task is re
 online budget is spent. It owns the online dataset, the goal images (and negatives) per stage,
 the counters, the query log and the checkpoint, and it talks to the other components only
 through the four small protocols below, so the real simulator, world model, classifiers and
-planner (or the toy stand-ins in :mod:`avid_rl.learning.toy`) plug in unchanged.
+planner (or the toy stand-ins in :mod:`avid_rl.testing.toy`) plug in unchanged.
 
 One *attempt* (lines 6-19 of Algorithm 1): MPC-CEM towards the goal stage with
 ``log C_goal`` as reward for ``attempt_steps`` steps (stopping early once C_goal > α when

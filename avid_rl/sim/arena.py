@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import mujoco
 import numpy as np
 from dm_control import composer, mjcf
 
@@ -115,3 +116,40 @@ class LabArena(composer.Arena):
     def camera(self) -> mjcf.Element:
         """The ``front`` camera element (bind it to read its compiled pose)."""
         return self._camera
+
+
+class CameraRenderer:
+    """Renders the fixed camera with one persistent ``mujoco.Renderer`` per physics.
+
+    dm_control's ``MJCFCamera`` builds a camera object and goes through a render thread
+    on every call; a kept renderer is about twice as fast on CPU (llvmpipe), which is most
+    of the per-step budget.
+    """
+
+    def __init__(self, camera, image_size: int) -> None:
+        self._camera = camera
+        self.image_size = image_size
+        self._renderer = None
+        self._model_ptr = None
+        self._camera_id = -1
+
+    def render(self, physics) -> np.ndarray:
+        if self._renderer is None or self._model_ptr is not physics.model.ptr:
+            self.close()
+            self._renderer = mujoco.Renderer(physics.model.ptr, self.image_size,
+                                             self.image_size)
+            self._model_ptr = physics.model.ptr
+            self._camera_id = int(physics.bind(self._camera).element_id)
+        self._renderer.update_scene(physics.data.ptr, camera=self._camera_id)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the GL context may already be gone
+            pass

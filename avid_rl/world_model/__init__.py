@@ -10,7 +10,6 @@ from avid_rl.world_model.classifiers import StageClassifiers, accuracy, precisio
 from avid_rl.world_model.evaluate import evaluate_command, evaluate_world_model, write_evaluation
 from avid_rl.world_model.loss import WorldModelLoss, gaussian_kl
 from avid_rl.world_model.model import WorldModel, float_to_pixels, pixels_to_float
-from avid_rl.world_model.synthetic import moving_square_dataset
 from avid_rl.world_model.train import (
     load_world_model,
     save_prediction_strips,
@@ -23,7 +22,7 @@ from avid_rl.world_model.transforms import ClassifierReward, LatentEncode
 __all__ = [
     "ClassifierReward", "LatentEncode", "StageClassifiers", "WorldModel", "WorldModelLoss",
     "accuracy", "evaluate_command", "evaluate_world_model", "float_to_pixels", "gaussian_kl",
-    "load_world_model", "moving_square_dataset", "pixels_to_float", "precision_recall",
+    "load_world_model", "pixels_to_float", "precision_recall",
     "save_prediction_strips", "save_reconstructions", "save_world_model", "train_world_model",
     "write_evaluation",
 ]
