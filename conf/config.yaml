@@ -19,6 +19,57 @@ seed: 0
 # The planner's search sizes, set in this one place (per preset): every CEM planner
 # (planner=cem | torchrl_cem) reads them; planner=random has no search to size.
 search: {horizon: 10, num_candidates: 1000, num_elites: 100, iterations: 5}
+# Sizes of the comparison methods (method=...), set per preset like `search`: each
+# conf/method/<name>.yaml reads its own entry (method.train_steps: ${sizes.bc.train_steps}).
+sizes:
+  bc:
+    train_steps: 1000
+    batch_size: 64
+    eval_trials: "${oc.select:algorithm.eval.trials,null}"
+    eval_steps: null
+  bco:
+    inverse_steps: 1500
+    policy_steps: 1500
+    batch_size: 64
+    online_iterations: 0
+    online_episodes: 5
+    eval_trials: "${oc.select:algorithm.eval.trials,null}"
+    eval_steps: null
+  full_video:
+    inverse_steps: 1500
+    policy_steps: 1500
+    batch_size: 64
+    online_iterations: 0
+    online_episodes: 5
+    eval_trials: "${oc.select:algorithm.eval.trials,null}"
+    eval_steps: null
+  pixel_space:
+    dynamics_steps: 1500
+    classifier_steps: 800
+    batch_size: 32
+    replan_every: 5
+    horizon: 5
+    num_candidates: 64
+    num_elites: 8
+    iterations: 3
+    eval_trials: "${oc.select:algorithm.eval.trials,null}"
+  tcn:
+    tcn_steps: 1000
+    batch_size: 32
+    neg_gap: 8
+    latent_dim: 32
+    wm_channels: 32
+    wm_steps: 1500
+    wm_batch: 16
+    wm_seq: 8
+    horizon: 8
+    num_candidates: 100
+    num_elites: 10
+    iterations: 3
+    online_iterations: 0
+    online_episodes: 5
+    eval_trials: "${oc.select:algorithm.eval.trials,null}"
+    eval_steps: null
 # main (the whole pipeline) | collect | warm | ingest | evaluate | fidelity | diagnose
 # (avid_rl.jobs.JOBS)
 job: main

@@ -268,7 +268,7 @@ def test_full_video_uses_the_translator(datasets, tmp_path: Path) -> None:
 def test_bc_learns_the_toy_task(datasets, tmp_path: Path) -> None:
     """Enough BC steps on the scripted demos reach stage 1 in most trials."""
     cfg = smoke_cfg("bc", "method.train_steps=300", "method.batch_size=32",
-                    "method.preset_sizes.smoke.eval_trials=4", "method.eval.max_steps=16")
+                    "sizes.bc.eval_trials=4", "method.eval.max_steps=16")
     demos = {"robot_demos": record("robot", "scripted", 12, 16, 7)}
     res = build_runner(cfg.method).run(cfg, demos, tmp_path, env_factory=factory)
     assert res["successes"][0] >= 3, res

@@ -640,10 +640,6 @@ class StageWiseTrainer:
                 "counters": dict(self.counters), "config": asdict(self.cfg)}
         return save_frames(path, frames, meta)
 
-    def stacked_goal_images(self) -> dict[int, torch.Tensor]:
-        """Goal images confirmed by the oracle, per stage: uint8 [n, H, W, 3]."""
-        return {s: torch.stack(v) for s, v in sorted(self.goal_images.items()) if v}
-
     # -- logs, summary -------------------------------------------------------------------------
     def _log_attempt(self, attempt_index: int, pass_index: int, goal: int, reverse: bool,
                      outcome: str, prob: float, max_prob: float) -> None:

@@ -24,6 +24,7 @@ from avid_rl.data.storage import FrameDataset
 from avid_rl.files import save_checkpoint
 from avid_rl.fitting import fit_minibatches
 from avid_rl.methods.common import (
+    SEEDS_PER_ITERATION,
     ConvPolicyNet,
     ConvTrunk,
     DataBudget,
@@ -33,8 +34,8 @@ from avid_rl.methods.common import (
     Translator,
     cfg_select,
     collect_online,
-    eval_seeds,
     fit_policy,
+    online_seeds,
     require_dataset,
     to_net,
     transition_index,
@@ -146,14 +147,15 @@ class BCORunner(MethodRunner):
             inferred = inverse.infer(d_obs, d_next)
             pol_losses = fit_policy(policy_net, d_obs, inferred, steps=self.policy_steps,
                                     batch_size=self.batch_size, lr=self.lr, loss=self.loss,
-                                    seed=seed + 1000 + it, augment_pad=self.augment_pad,
+                                    seed=seed + SEEDS_PER_ITERATION + it,
+                                    augment_pad=self.augment_pad,
                                     desc=f"{self.name}_policy", logger=self.logger)
             history.append({"iteration": it, "inverse_loss": inv_losses[-1],
                             "policy_loss": pol_losses[-1]})
             if it == self.online_iterations or self.online_episodes == 0:
                 break
             # BCO(alpha): fresh seeds for the online rollouts, disjoint from evaluation
-            seeds = [s + 50_000 + 1000 * it for s in eval_seeds(seed, self.online_episodes)]
+            seeds = online_seeds(self.name, seed, self.online_episodes, it)
             online = collect_online(NetPolicy(policy_net, self.online_noise, seed + it), env,
                                     seeds, max_steps)
             online_images += online.shape[0]

@@ -44,7 +44,19 @@ log = logging.getLogger("avid_rl.methods")
 
 # Evaluation seeds live far from the collection seeds (collect uses seed * 1_000_003 +
 # 100_000 * k for k = 1..4), so evaluation always sees new initial states.
+# Seed ranges, named in one place. Evaluation uses algorithm.eval.seed + i (AVID's 10_000 +
+# i, so every method sees the same initial states; EVAL_SEED_OFFSET without it); the
+# methods' own online rollouts draw from blocks of their own, so no training rollout ever
+# replays an evaluation scene.
 EVAL_SEED_OFFSET = 900_000
+ONLINE_SEED_OFFSET = {"bco": 50_000, "full_video": 50_000, "tcn": 60_000}
+SEEDS_PER_ITERATION = 1000  # online iteration it uses offset + it * SEEDS_PER_ITERATION
+
+
+def online_seeds(method: str, seed: int, episodes: int, iteration: int) -> list[int]:
+    """Seeds of ``method``'s online rollouts in ``iteration`` (disjoint from evaluation)."""
+    base = ONLINE_SEED_OFFSET.get(method, ONLINE_SEED_OFFSET["bco"])
+    return [s + base + SEEDS_PER_ITERATION * iteration for s in eval_seeds(seed, episodes)]
 DEFAULT_TRIALS = 10
 
 Translator = Callable[[torch.Tensor], torch.Tensor]  # uint8 [B,H,W,3] -> uint8 [B,H,W,3]
@@ -384,8 +396,8 @@ class MethodRunner:
     ``translated`` whether it gives them the run's translator for the human frames.
     Hyperparameters come from the method's yaml; ``eval`` = ``{trials, max_steps}``
     (``null``: ``algorithm.eval.trials`` if the config has it, else 10;
-    ``algorithm.eval.max_steps`` or ``task.demo_steps``). ``preset_sizes`` is only read by
-    the yaml's interpolations and ignored here.
+    ``algorithm.eval.max_steps`` or ``task.demo_steps``). Sizes per preset come in through
+    the yaml's interpolations of ``sizes.<method>`` (set by the presets).
     """
 
     name = "method"
@@ -394,8 +406,7 @@ class MethodRunner:
     translator_label: str | None = None  # where the translator came from (run_method sets it)
 
     def __init__(self, name: str | None = None, assumptions: Mapping[str, Any] | None = None,
-                 eval: Mapping[str, Any] | None = None, preset_sizes: Any = None,
-                 seed_offset: int = 0) -> None:
+                 eval: Mapping[str, Any] | None = None, seed_offset: int = 0) -> None:
         if name is not None and name != self.name:
             raise ValueError(f"{type(self).__name__} runs method {self.name!r}, config says "
                              f"{name!r}")

@@ -36,7 +36,7 @@ from avid_rl.methods.common import (
     cfg_select,
     collect_online,
     episodes_of,
-    eval_seeds,
+    online_seeds,
     pixels_of,
     random_shift,
     require_dataset,
@@ -250,7 +250,7 @@ class TCNRunner(MethodRunner):
         max_steps = self.max_steps(cfg)
         steps_done = int(wm_stats.get("step", 0) or 0)
         for it in range(self.online_iterations):
-            seeds = [s + 60_000 + 1000 * it for s in eval_seeds(seed, self.online_episodes)]
+            seeds = online_seeds(self.name, seed, self.online_episodes, it)
             new = collect_online(policy, env, seeds, max_steps)
             online_images += new.shape[0]
             robot.extend(new)

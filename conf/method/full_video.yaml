@@ -3,24 +3,18 @@
 name: full_video
 _target_: avid_rl.methods.full_video.FullVideoRunner
 assumptions: {stage_aware: false, human_obs: true, robot_obs: false, robot_actions: false}
-preset_sizes:
-  smoke: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0,
-          eval_trials: 2, eval_steps: 8}
-  quick: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1,
-          online_episodes: 3}
-  paper: {inverse_steps: 5000, policy_steps: 5000, online_iterations: 2, online_episodes: 10}
-inverse_steps: ${oc.select:method.preset_sizes.${preset.name}.inverse_steps,1500}
-policy_steps: ${oc.select:method.preset_sizes.${preset.name}.policy_steps,1500}
-batch_size: ${oc.select:method.preset_sizes.${preset.name}.batch_size,64}
+inverse_steps: ${sizes.full_video.inverse_steps}
+policy_steps: ${sizes.full_video.policy_steps}
+batch_size: ${sizes.full_video.batch_size}
 lr: 1.0e-3
 loss: mse
 channels: 16
 hidden: 64
 augment_pad: 2
-online_iterations: ${oc.select:method.preset_sizes.${preset.name}.online_iterations,0}
-online_episodes: ${oc.select:method.preset_sizes.${preset.name}.online_episodes,5}
+online_iterations: ${sizes.full_video.online_iterations}
+online_episodes: ${sizes.full_video.online_episodes}
 online_steps: null
 online_noise: 0.1
 eval:
-  trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
-  max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}
+  trials: ${sizes.full_video.eval_trials}
+  max_steps: ${sizes.full_video.eval_steps}

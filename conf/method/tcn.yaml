@@ -4,46 +4,38 @@
 name: tcn
 _target_: avid_rl.methods.tcn.TCNRunner
 assumptions: {stage_aware: false, human_obs: true, robot_obs: false, robot_actions: false}
-preset_sizes:
-  smoke: {tcn_steps: 3, batch_size: 8, wm_steps: 3, wm_batch: 4, wm_seq: 4, latent_dim: 8,
-          wm_channels: 8, horizon: 2, num_candidates: 8, num_elites: 2, iterations: 1,
-          online_iterations: 0, eval_trials: 2, eval_steps: 8, neg_gap: 3}
-  quick: {tcn_steps: 500, wm_steps: 1500, online_iterations: 0, num_candidates: 32,
-          num_elites: 4, iterations: 2, horizon: 5}
-  paper: {tcn_steps: 3000, wm_steps: 5000, online_iterations: 3, online_episodes: 10,
-          num_candidates: 500, num_elites: 50}
 embed_dim: 32
 channels: 16
-tcn_steps: ${oc.select:method.preset_sizes.${preset.name}.tcn_steps,1000}
-batch_size: ${oc.select:method.preset_sizes.${preset.name}.batch_size,32}
+tcn_steps: ${sizes.tcn.tcn_steps}
+batch_size: ${sizes.tcn.batch_size}
 lr: 3.0e-4
 margin: 0.2
 pos_window: 2     # positives within this many frames of the anchor
-neg_gap: ${oc.select:method.preset_sizes.${preset.name}.neg_gap,8}  # negatives this far
+neg_gap: ${sizes.tcn.neg_gap}  # negatives this far
 augment_pad: 2
 world_model:      # WorldModel constructor arguments (image_size/action_dim come from data)
-  latent_dim: ${oc.select:method.preset_sizes.${preset.name}.latent_dim,32}
-  channels: ${oc.select:method.preset_sizes.${preset.name}.wm_channels,32}
+  latent_dim: ${sizes.tcn.latent_dim}
+  channels: ${sizes.tcn.wm_channels}
 world_model_train:  # avid_rl.world_model.train.train_world_model keys
-  steps: ${oc.select:method.preset_sizes.${preset.name}.wm_steps,1500}
-  batch_size: ${oc.select:method.preset_sizes.${preset.name}.wm_batch,16}
-  seq_len: ${oc.select:method.preset_sizes.${preset.name}.wm_seq,8}
-  prediction_k: ${oc.select:method.preset_sizes.${preset.name}.wm_seq,8}
+  steps: ${sizes.tcn.wm_steps}
+  batch_size: ${sizes.tcn.wm_batch}
+  seq_len: ${sizes.tcn.wm_seq}
+  prediction_k: ${sizes.tcn.wm_seq}
   num_pictures: 2
 # LatentCEM sizes. Through the pipeline these go on top of AVID's cfg.planner (same class
 # and settings): every candidate step is decoded and embedded, so TCN needs fewer.
 planner:
-  horizon: ${oc.select:method.preset_sizes.${preset.name}.horizon,8}
-  num_candidates: ${oc.select:method.preset_sizes.${preset.name}.num_candidates,100}
-  num_elites: ${oc.select:method.preset_sizes.${preset.name}.num_elites,10}
-  iterations: ${oc.select:method.preset_sizes.${preset.name}.iterations,3}
+  horizon: ${sizes.tcn.horizon}
+  num_candidates: ${sizes.tcn.num_candidates}
+  num_elites: ${sizes.tcn.num_elites}
+  iterations: ${sizes.tcn.iterations}
   reward_on: all
-online_iterations: ${oc.select:method.preset_sizes.${preset.name}.online_iterations,0}
-online_episodes: ${oc.select:method.preset_sizes.${preset.name}.online_episodes,5}
+online_iterations: ${sizes.tcn.online_iterations}
+online_episodes: ${sizes.tcn.online_episodes}
 online_train_steps: 200
 # use AVID's own world model (pipeline cache) and planner (cfg.planner) when run by the
 # pipeline; false (or a direct runner.run) trains the world model below with `planner` here
 shared_rl: true
 eval:
-  trials: ${oc.select:method.preset_sizes.${preset.name}.eval_trials,${oc.select:algorithm.eval.trials,null}}
-  max_steps: ${oc.select:method.preset_sizes.${preset.name}.eval_steps,null}
+  trials: ${sizes.tcn.eval_trials}
+  max_steps: ${sizes.tcn.eval_steps}

@@ -20,3 +20,10 @@ algorithm:
   retrain: {model_steps: 500, classifier_steps: 500, every: 1}
   budget: {images: "${task.budget.online_images}", passes: 20}
   eval: {trials: 10}
+# the comparison methods' sizes (conf/method/*.yaml read sizes.<method>.*)
+sizes:
+  bc: {train_steps: 5000}
+  bco: {inverse_steps: 5000, policy_steps: 5000, online_iterations: 2, online_episodes: 10}
+  full_video: {inverse_steps: 5000, policy_steps: 5000, online_iterations: 2, online_episodes: 10}
+  pixel_space: {dynamics_steps: 5000, classifier_steps: 2000, num_candidates: 200, num_elites: 20}
+  tcn: {tcn_steps: 3000, wm_steps: 5000, online_iterations: 3, online_episodes: 10, num_candidates: 500, num_elites: 50}

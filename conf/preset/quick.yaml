@@ -24,3 +24,10 @@ algorithm:
   retrain: {model_steps: 100, classifier_steps: 200, every: 2, pool_size: 1500}
   budget: {images: 800, passes: 3}
   eval: {trials: 10, videos: 3}
+# the comparison methods' sizes (conf/method/*.yaml read sizes.<method>.*)
+sizes:
+  bc: {train_steps: 1000, batch_size: 32}
+  bco: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1, online_episodes: 3}
+  full_video: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1, online_episodes: 3}
+  pixel_space: {dynamics_steps: 800, classifier_steps: 400, num_candidates: 32, num_elites: 4, iterations: 2, horizon: 4, replan_every: 10}
+  tcn: {tcn_steps: 500, wm_steps: 1500, online_iterations: 0, num_candidates: 32, num_elites: 4, iterations: 2, horizon: 5}

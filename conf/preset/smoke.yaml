@@ -31,3 +31,10 @@ algorithm:
   budget: {images: 40, passes: 1}
   eval: {trials: 2, videos: 1, max_tries: 1}
 diagnose: {trials: 2, videos: 1}
+# the comparison methods' sizes (conf/method/*.yaml read sizes.<method>.*)
+sizes:
+  bc: {train_steps: 3, batch_size: 8, eval_trials: 2, eval_steps: 8}
+  bco: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0, eval_trials: 2, eval_steps: 8}
+  full_video: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0, eval_trials: 2, eval_steps: 8}
+  pixel_space: {dynamics_steps: 3, classifier_steps: 3, batch_size: 8, num_candidates: 8, num_elites: 2, iterations: 1, horizon: 2, replan_every: 2, eval_trials: 2}
+  tcn: {tcn_steps: 3, batch_size: 8, wm_steps: 3, wm_batch: 4, wm_seq: 4, latent_dim: 8, wm_channels: 8, horizon: 2, num_candidates: 8, num_elites: 2, iterations: 1, online_iterations: 0, eval_trials: 2, eval_steps: 8, neg_gap: 3}
