@@ -24,9 +24,9 @@ from avid_rl.envs.avid_env import make_env
 from avid_rl.loggers import make_logger
 from avid_rl.runs.components import (
     LatentModel,
-    SimRobot,
     algorithm_cfg,
     build_planner,
+    robot_env,
     to_plain,
 )
 from avid_rl.runs.phases import (
@@ -60,7 +60,9 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     summary, _, world_model, classifiers = trained_components(cfg)
     data, instr, wm = summary["data"], summary["instructions"], summary["world_model"]
     algo = algorithm_cfg(cfg)
-    env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed)))
+    # the online loop runs on AVID's TorchRL chain: TransformedEnv(AvidEnv,
+    # Compose(LatentEncode, ClassifierReward)) over the modules Algorithm 1 retrains
+    env = robot_env(cfg, int(cfg.seed), world_model, classifiers)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "train")
     planner = build_planner(cfg, world_model)
     oracle_kwargs = {}
@@ -73,7 +75,7 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
                           logger=make_logger(cfg.get("logger"), "algorithm", run_dir / "train")
                           ) as trainer:
         training = trainer.run()
-    eval_env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+    eval_env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)
     result = evaluate(eval_env, model, classifiers, planner, algo, run_dir / "eval",
                       training=training, run_dir=run_dir / "train")
     held = wm["held_out"]
@@ -145,7 +147,7 @@ def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     summary, _, world_model, classifiers = trained_components(cfg)
     algo = algorithm_cfg(cfg)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "train")
-    env = SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+    env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)  # loaded in place below
     result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
                                  build_planner(cfg, world_model), algo, run_dir / "eval")
     report = write_report(run_dir, result, task=cfg.task.name, config=to_plain(cfg))

@@ -9,6 +9,9 @@ PIXELS = "pixels"  # uint8 [..., H, W, 3], the camera image
 ACTION = "action"  # float32 [..., 4]: (dx, dy, dz, grip) in [-1, 1]
 LATENT = "latent"  # float32 [..., D], encoder mean (or sample) of PIXELS
 REWARD = "reward"  # float32 [..., 1]
+# int64 [..., 1]: the stage the acting policy works towards; ClassifierReward scores the
+# next frame with log C_goal_stage (set by the stage machine on each step it takes)
+GOAL_STAGE = "goal_stage"
 STAGE = "stage"  # int64 [..., 1]: highest stage reached so far (0 = none)
 STATE = "state"  # sub-tensordict of privileged simulator state
 PREDICATES = ("state", "predicates")  # bool [..., S]: stage i's predicate holds now

@@ -16,6 +16,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl.objectives import LossModule
 
 from avid_rl.data.storage import save_frames
+from avid_rl.testing import moving_square_dataset
 from avid_rl.world_model import (
     ClassifierReward,
     LatentEncode,
@@ -27,7 +28,6 @@ from avid_rl.world_model import (
     evaluate_world_model,
     gaussian_kl,
     load_world_model,
-    moving_square_dataset,
     precision_recall,
     train_world_model,
 )

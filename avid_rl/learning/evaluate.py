@@ -42,8 +42,8 @@ from avid_rl.learning.stagewise import (
     Model,
     Planner,
     classifier_prob,
-    encode_one,
     load_checkpoint,
+    observed_latent,
     plan_action,
 )
 
@@ -164,19 +164,21 @@ class LatentStagePolicy:
         self.action_dim = int(action_dim)
         self._last: tuple[torch.Tensor, torch.Tensor] | None = None
 
-    def _latent(self, pixels: torch.Tensor) -> torch.Tensor:
+    def _latent(self, pixels: torch.Tensor, state: dict[str, Any]) -> torch.Tensor:
         if self._last is None or self._last[0] is not pixels:  # one encoding per frame
-            self._last = (pixels, encode_one(self.model, pixels))
+            # the env's LatentEncode output when it has one (nothing retrains during
+            # evaluation, so it is never stale), else encoded here
+            self._last = (pixels, observed_latent(self.model, pixels, state))
         return self._last[1]
 
     def reset(self) -> None:
         self.planner.reset()
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
-        return classifier_prob(self.classifiers, self._latent(pixels), stage)
+        return classifier_prob(self.classifiers, self._latent(pixels, state), stage)
 
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
-        return plan_action(self.planner, self.classifiers, self._latent(pixels), stage,
+        return plan_action(self.planner, self.classifiers, self._latent(pixels, state), stage,
                            self.action_dim)
 
 
@@ -219,7 +221,7 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
         """One env step of the policy towards ``goal``; False when the trial must end."""
         nonlocal steps, reached, unrecoverable
         action = torch.as_tensor(policy.act(current[0], current[1], goal))
-        pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0))
+        pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0), goal=goal)
         current[0], current[1] = torch.as_tensor(pix), st
         steps += 1
         if record:

@@ -63,8 +63,11 @@ class Env(Protocol):
     def reset(self, seed: int | None = None) -> Observation:
         """Put the scene in its initial state (in the lab: a person does); first observation."""
 
-    def step(self, action: torch.Tensor) -> Observation:
-        """Execute one action float32 [A] in [-1, 1]; the next observation."""
+    def step(self, action: torch.Tensor, goal: int | None = None) -> Observation:
+        """Execute one action float32 [A] in [-1, 1] taken towards stage ``goal``; the next
+        observation. An env whose observations carry ``keys.LATENT`` (and ``keys.REWARD``,
+        log C_goal of the new frame: the TorchRL transform chain) saves the stage machine
+        its own encoding; any other env is encoded by the model."""
 
     def snapshot(self) -> dict[str, Any]:
         """Everything needed to put the scene back exactly (physics state, RNG) for resume,
@@ -254,8 +257,23 @@ def plan_action(planner: Planner, classifiers: Classifiers, latent: torch.Tensor
     return action.clamp(-1.0, 1.0)
 
 
+# what a transformed env adds to its observations: derived by the current model, never stored
+DERIVED_KEYS = (keys.LATENT, keys.REWARD)
+
+
 def _state_td(state: dict[str, Any]) -> TensorDict:
-    return TensorDict({k: torch.as_tensor(v) for k, v in state.items()}, batch_size=[])
+    return TensorDict({k: torch.as_tensor(v) for k, v in state.items()
+                       if k not in DERIVED_KEYS}, batch_size=[])
+
+
+def observed_latent(model: Model, pixels: torch.Tensor, state: dict[str, Any],
+                    fresh: bool = True) -> torch.Tensor:
+    """Latent ``[1, D]`` of the current frame: the env's (its ``LatentEncode``) when it has
+    one and it is ``fresh`` (no model update since the frame was encoded), else encoded now."""
+    latent = state.get(keys.LATENT)
+    if latent is None or not fresh:
+        return encode_one(model, pixels)
+    return torch.as_tensor(latent).reshape(1, -1)
 
 
 def _frame_td(pixels: torch.Tensor, state: dict[str, Any]) -> TensorDict:
@@ -364,6 +382,7 @@ class StageWiseTrainer:
         self._current = (torch.as_tensor(pixels), dict(state))
         self._current_label = -1
         self._current_goal = self.counters["stage"]
+        self._obs_fresh = True  # its latent / reward were made by the current model
 
     # -- the loop ----------------------------------------------------------------------------
     @property
@@ -497,8 +516,17 @@ class StageWiseTrainer:
             c["pass_clean"], c["stage"] = 0, 1
 
     # -- pieces of an attempt ----------------------------------------------------------------
+    def _latent_current(self) -> torch.Tensor:
+        pixels, state = self._current
+        return observed_latent(self.model, pixels, state, fresh=self._obs_fresh)
+
     def _prob_current(self, stage: int) -> float:
-        return classifier_prob(self.classifiers, encode_one(self.model, self._current[0]), stage)
+        """C_stage of the current frame: the env's reward (log C_goal, by its
+        ``ClassifierReward``) when it scored this very stage with the current classifiers."""
+        reward = self._current[1].get(keys.REWARD)
+        if reward is not None and self._obs_fresh and stage == self._current_goal:
+            return float(torch.as_tensor(reward).reshape(-1)[0].exp())
+        return classifier_prob(self.classifiers, self._latent_current(), stage)
 
     def _mpc(self, goal: int, steps: int) -> float:
         """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded.
@@ -507,8 +535,8 @@ class StageWiseTrainer:
         self.planner.reset()
         highest = 0.0
         for _ in range(steps):
-            latent = encode_one(self.model, self._current[0])
-            prob = classifier_prob(self.classifiers, latent, goal)
+            latent = self._latent_current()
+            prob = self._prob_current(goal)
             highest = max(highest, prob)
             if self.cfg.stop_on_threshold and prob > self.cfg.alpha:
                 return highest
@@ -552,12 +580,13 @@ class StageWiseTrainer:
 
     def _env_step(self, action: torch.Tensor, goal: int) -> None:
         self._commit_current(action=action, goal=goal)
-        pixels, state = self.env.step(action)
+        pixels, state = self.env.step(action, goal=goal)
         self.counters["images"] += 1
         self.counters["step"] += 1
         self._current = (torch.as_tensor(pixels), dict(state))
         self._current_label = -1
         self._current_goal = goal
+        self._obs_fresh = True
         unrecoverable = bool(torch.as_tensor(state.get("unrecoverable", False)).any())
         if self.step_callback is not None:
             self.step_callback(self)
@@ -601,6 +630,7 @@ class StageWiseTrainer:
         # just fine-tuned: latents are derived here, never kept
         losses = self.classifiers.fit(encode=self.model.encode, negatives_pool=images,
                                       steps=r.classifier_steps)
+        self._obs_fresh = False  # the env's latent / reward of this frame predate the update
         c["retrains"] += 1
         if self.logger is not None and isinstance(losses, dict):
             for stage, loss in losses.items():
@@ -706,7 +736,8 @@ class StageWiseTrainer:
             "num_chunks": len(self._chunks),
             "query_log_lines": self.oracle.num_queries,
             "current": {"pixels": pixels.clone(), "state": {k: torch.as_tensor(v).clone()
-                                                           for k, v in state.items()},
+                                                           for k, v in state.items()
+                                                           if k not in DERIVED_KEYS},
                         "label": self._current_label,
                         "goal": int(self._current_goal)},
             "goal_images": stacked, "negative_images": negs,
@@ -747,6 +778,7 @@ class StageWiseTrainer:
         self._current = (cur["pixels"], dict(cur["state"]))
         self._current_label = int(cur["label"])
         self._current_goal = int(cur["goal"])
+        self._obs_fresh = True  # derived keys are not checkpointed: encoded afresh
         self.goal_images = {int(s): list(v.unbind(0)) for s, v in ck["goal_images"].items()}
         self.negative_images = {int(s): list(v.unbind(0)) for s, v in ck["negative_images"].items()}
         self.model.load_state_dict(ck["model"])

@@ -20,10 +20,11 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
+from torchrl.envs import Compose, TransformedEnv
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
-from avid_rl.envs.avid_env import AvidEnv
+from avid_rl.envs.avid_env import AvidEnv, make_env
 
 RewardFn = Callable[[torch.Tensor], torch.Tensor]
 # Everything MuJoCo integrates, including mocap targets and equality switches.
@@ -34,17 +35,22 @@ _RANDOMISED_MODEL_FIELDS = ("body_pos", "body_quat", "geom_pos", "geom_quat", "g
 
 
 class SimRobot:
-    """The stage machine's ``Env`` over an :class:`AvidEnv` (robot embodiment).
+    """The stage machine's ``Env`` over an :class:`AvidEnv` (robot embodiment), optionally
+    behind AVID's TorchRL transform chain (:func:`robot_env`).
 
-    Observations are ``(pixels, privileged state)``; the state carries ``predicates`` and
-    ``unrecoverable`` for the oracle and the manual-intervention count. Snapshots hold the
-    full MuJoCo integration state, the per-episode randomised model fields and the env's
-    RNG, so a resumed run continues from the very same scene and draws the same next ones.
+    Observations are ``(pixels, state)``; the state carries the privileged ``predicates``
+    and ``unrecoverable`` for the oracle and the manual-intervention count, and, behind the
+    chain, ``keys.LATENT`` (``LatentEncode``) and ``keys.REWARD`` (``ClassifierReward``:
+    log C of the goal stage the step was taken towards, which :meth:`step` writes into the
+    action TensorDict as ``keys.GOAL_STAGE``). Snapshots hold the full MuJoCo integration
+    state, the per-episode randomised model fields and the env's RNG, so a resumed run
+    continues from the very same scene and draws the same next ones.
     """
 
-    def __init__(self, env: AvidEnv) -> None:
+    def __init__(self, env: AvidEnv | TransformedEnv) -> None:
         self.env = env
-        self.num_stages = env.num_stages
+        self.base: AvidEnv = env.base_env if isinstance(env, TransformedEnv) else env
+        self.num_stages = self.base.num_stages
         self.action_dim = int(env.action_spec.shape[-1])
         self._td: TensorDict | None = None
 
@@ -54,7 +60,10 @@ class SimRobot:
         state = {k: v for k, v in privileged.items()} if privileged is not None else {}
         if keys.STAGE in td.keys():  # the env's in-order stage counter
             state["stage"] = td.get(keys.STAGE)
-        state["unrecoverable"] = torch.tensor(bool(self.env.unrecoverable()))
+        state["unrecoverable"] = torch.tensor(bool(self.base.unrecoverable()))
+        for key in (keys.LATENT, keys.REWARD):  # from the transform chain, when there is one
+            if key in td.keys():
+                state[key] = td.get(key)
         return td.get(keys.PIXELS), state
 
     def reset(self, seed: int | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -62,23 +71,26 @@ class SimRobot:
             self.env.set_seed(int(seed))
         return self._observation(self.env.reset())
 
-    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def step(self, action: torch.Tensor, goal: int | None = None
+             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if self._td is None:
             raise RuntimeError("reset() the env before step()")
-        td = self._td.exclude(keys.STATE, keys.STAGE).clone()
+        td = self._td.exclude(keys.STATE, keys.STAGE, keys.REWARD).clone()
         td.set(keys.ACTION, torch.as_tensor(action, dtype=torch.float32).reshape(-1))
+        if goal is not None:  # what ClassifierReward scores the next frame with
+            td.set(keys.GOAL_STAGE, torch.tensor([int(goal)], dtype=torch.int64))
         return self._observation(self.env.step(td).get("next"))
 
     def snapshot(self) -> dict[str, Any]:
-        physics = self.env.physics
+        physics = self.base.physics
         model, data = physics.model.ptr, physics.data.ptr
         state = np.empty(mujoco.mj_stateSize(model, _STATE_SPEC))
         mujoco.mj_getState(model, data, state, _STATE_SPEC)
-        kind, key, pos, has_gauss, gauss = self.env._rng.get_state()
+        kind, key, pos, has_gauss, gauss = self.base._rng.get_state()
         return {
             "mj_state": torch.from_numpy(state),
-            "stage": int(self.env._stage),
-            "steps": int(self.env._steps),
+            "stage": int(self.base._stage),
+            "steps": int(self.base._steps),
             "model": {name: torch.from_numpy(getattr(model, name).copy())
                       for name in _RANDOMISED_MODEL_FIELDS},
             "rng": [kind, torch.from_numpy(key.astype(np.int64)), int(pos), int(has_gauss),
@@ -89,19 +101,20 @@ class SimRobot:
     def restore(self, snapshot: dict[str, Any]) -> None:
         if self._td is None:  # a fresh process: build the episode, then overwrite its state
             self._td = self.env.reset()
-        physics = self.env.physics
+        physics = self.base.physics
         for name, value in snapshot.get("model", {}).items():
             getattr(physics.model.ptr, name)[:] = torch.as_tensor(value).numpy()
         if "rng" in snapshot:
             kind, key, pos, has_gauss, gauss = snapshot["rng"]
             key = torch.as_tensor(key).numpy().astype(np.uint32)
-            self.env._rng.set_state((kind, key, int(pos), int(has_gauss), float(gauss)))
+            self.base._rng.set_state((kind, key, int(pos), int(has_gauss), float(gauss)))
         state = np.asarray(torch.as_tensor(snapshot["mj_state"]).numpy(), dtype=np.float64)
         mujoco.mj_setState(physics.model.ptr, physics.data.ptr, state, _STATE_SPEC)
         mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
-        self.env._stage, self.env._steps = int(snapshot["stage"]), int(snapshot["steps"])
+        self.base._stage, self.base._steps = int(snapshot["stage"]), int(snapshot["steps"])
         if snapshot.get("pixels") is not None:
             self._td.set(keys.PIXELS, torch.as_tensor(snapshot["pixels"]))
+        self._td = self._td.exclude(keys.LATENT, keys.REWARD)  # stale for the restored frame
 
 
 class LatentModel(torch.nn.Module):
@@ -170,6 +183,25 @@ class LatentPlanner:
     def plan(self, latent: torch.Tensor, reward_fn: RewardFn) -> torch.Tensor:
         self.planner.reward_fn = reward_fn
         return self.planner.act(latent.reshape(1, -1)).reshape(-1)
+
+
+def robot_env(cfg: DictConfig, seed: int, world_model: torch.nn.Module | None = None,
+              classifiers: torch.nn.Module | None = None) -> SimRobot:
+    """The robot the stage machine drives: ``TransformedEnv(AvidEnv, Compose(LatentEncode,
+    ClassifierReward))`` when the (trained) world model and classifiers are given, so every
+    observation carries its latent and, on a step, ``reward = log C_goal``; the bare
+    :class:`AvidEnv` otherwise. The transforms hold the very modules Algorithm 1 retrains,
+    so they always encode and score with the current weights.
+    """
+    from avid_rl.world_model.transforms import ClassifierReward, LatentEncode
+
+    env = make_env(cfg, "robot", seed=int(seed))
+    if world_model is None:
+        return SimRobot(env)
+    chain = [LatentEncode(world_model)]
+    if classifiers is not None:
+        chain.append(ClassifierReward(classifiers))
+    return SimRobot(TransformedEnv(env, Compose(*chain)))
 
 
 def build_world_model(cfg: DictConfig) -> torch.nn.Module:

@@ -58,7 +58,8 @@ class PointWorld:
         self.x = self.start
         return self._obs()
 
-    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def step(self, action: torch.Tensor, goal: int | None = None
+             ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         a = float(torch.as_tensor(action).reshape(-1)[0].clamp(-1, 1))
         dx = self.gain * a + (self.noise * self.rng.standard_normal() if self.noise else 0.0)
         self.x = float(np.clip(self.x + dx, 0.0, 1.0))

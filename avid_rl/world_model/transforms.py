@@ -55,18 +55,22 @@ class LatentEncode(Transform):
 
 
 class ClassifierReward(Transform):
-    """Writes ``reward = log C_stage(latent)`` (shape ``[..., 1]``) on every step.
+    """Writes ``reward = log C_g(latent of the next frame)`` (shape ``[..., 1]``) on every step.
 
-    ``stage`` is a plain attribute: the stage-wise trainer sets it to the stage it attempts
-    (or the stage before, for the reset behaviour) before each rollout.
+    The goal stage ``g`` is read from the action TensorDict's ``stage_key``
+    (``keys.GOAL_STAGE``, int64 ``[..., 1]``): the stage machine writes the stage it works
+    towards (or the one before it, for the reset behaviour) into every step it takes. A step
+    without that key is scored with the ``stage`` attribute (a plain rollout, specs checks).
     """
 
     def __init__(self, classifiers: StageClassifiers, stage: int = 1,
                  in_keys: Sequence[str] = (keys.LATENT,),
-                 out_keys: Sequence[str] = (keys.REWARD,)) -> None:
+                 out_keys: Sequence[str] = (keys.REWARD,),
+                 stage_key: str | None = keys.GOAL_STAGE) -> None:
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
         self.classifiers = classifiers
         self.stage = stage
+        self.stage_key = stage_key
 
     @property
     def stage(self) -> int:
@@ -88,6 +92,26 @@ class ClassifierReward(Transform):
         if latent is None:
             raise KeyError(f"ClassifierReward needs {self.in_keys[0]!r} (put LatentEncode first)")
         next_tensordict.set(self.out_keys[0], self._apply_transform(latent))
+        return next_tensordict
+
+    @torch.no_grad()
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+              ) -> TensorDictBase:
+        goal = tensordict.get(self.stage_key, None) if self.stage_key is not None else None
+        if goal is None:
+            return self._call(next_tensordict)
+        latent = next_tensordict.get(self.in_keys[0], None)
+        if latent is None:
+            raise KeyError(f"ClassifierReward needs {self.in_keys[0]!r} (put LatentEncode first)")
+        goal = torch.as_tensor(goal).reshape(latent.shape[:-1])
+        reward = torch.empty(latent.shape[:-1], dtype=torch.float32, device=latent.device)
+        for g in goal.unique().tolist():  # usually one goal for the whole batch
+            if not 0 <= int(g) <= self.classifiers.num_stages:
+                raise ValueError(f"{self.stage_key!r} = {int(g)}: must be in "
+                                 f"0..{self.classifiers.num_stages}")
+            mask = goal == g
+            reward[mask] = self.classifiers.log_prob(latent[mask], int(g)).to(torch.float32)
+        next_tensordict.set(self.out_keys[0], reward.unsqueeze(-1))
         return next_tensordict
 
     def transform_reward_spec(self, reward_spec: TensorSpec) -> TensorSpec:
