@@ -1,0 +1,198 @@
+"""What AVID's latent holds, and whether latent MPC on a classifier reward finds the goal.
+
+Diagnostics behind the ladder's rung 2 (docs/diagnose.md), on the main job's cached
+collect and world-model phases for the given overrides (run the main job or
+``job=diagnose`` first, or let this train them). Everything reads the simulator's state:
+it is a diagnostic, never AVID's reward. Starts come from the *tuning* seeds 20000+,
+never from the evaluation seeds.
+
+1. **Probe**: an MLP from the latent to privileged quantities (end-effector position, cup
+   position, finger closure, "cup grasped"), trained on the robot frames and scored by
+   R^2 on held-out episodes. R^2 ~ 0 means the latent does not record that quantity.
+2. **Landscape**: from each start, 27 constant actions (every dx, dy, dz in {-1, 0, 1},
+   gripper open) held for ``--k`` steps. For each, the true outcome (-|tcp - cup| after k
+   steps, from the simulator), log C_1 of the *true* final frame and log C_1 of the world
+   model's open-loop prediction. Spearman correlations per start (mean), and the rank the
+   true best action gets under each score (0 = ranked first).
+3. **MPC**: the configured latent CEM with ``log C_goal`` of privileged classifiers (trained
+   on the simulator's stage labels) for ``--steps`` steps from ``--starts`` starts of
+   ``--setting``: how often goal stage ``--goal``'s predicate is reached, the closest the
+   gripper gets to the cup, how often the cup is held; with ``--trace`` the path and C.
+
+Usage (figures in docs/diagnose.md):
+
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py            # quick, coffee
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --goal 2 --setting cup_in_gripper
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py -- world_model.train.steps=5000
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import avid_rl  # noqa: F401  (torch before dm_control)
+
+TUNING_SEED = 20_000
+
+
+def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
+    ra, rb = a.argsort().argsort().float(), b.argsort().argsort().float()
+    return float(torch.corrcoef(torch.stack([ra, rb]))[0, 1])
+
+
+def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0) -> list[float]:
+    """Held-out R^2 of an MLP probe latent -> y (per output column)."""
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    zm, zs = z_train.mean(0), z_train.std(0) + 1e-6
+    ym, ys = y_train.mean(0), y_train.std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(z_train.shape[1], 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, y_train.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for _ in range(steps):
+        i = torch.randint(0, len(z_train), (256,), generator=g)
+        loss = ((net((z_train[i] - zm) / zs) - (y_train[i] - ym) / ys) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = net((z_held - zm) / zs) * ys + ym
+    res = ((pred - y_held) ** 2).sum(0) / ((y_held - y_held.mean(0)) ** 2).sum(0).clamp_min(1e-12)
+    return [round(1.0 - float(r), 3) for r in res]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--k", type=int, default=8, help="landscape: steps each action is held")
+    parser.add_argument("--starts", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=30, help="MPC steps per start")
+    parser.add_argument("--goal", type=int, default=1)
+    parser.add_argument("--setting", default="default")
+    parser.add_argument("--trace", action="store_true")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["probe", "landscape", "mpc"])
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
+    args = parser.parse_args()
+
+    from hydra import compose, initialize_config_dir
+
+    from avid_rl import config_dir, keys
+    from avid_rl.diagnostics.ladder import (
+        _robot_frames,
+        privileged_classifiers,
+        split_by_episode,
+    )
+    from avid_rl.envs.avid_env import make_env
+    from avid_rl.learning.stagewise import log_prob_reward
+    from avid_rl.runs.components import LatentModel, SimRobot, build_planner, to_plain
+    from avid_rl.runs.phases import collect_phase, world_model_phase
+    from avid_rl.threads import configure_threads
+    from avid_rl.world_model.train import load_world_model
+
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        cfg = compose("config", overrides=["preset=quick", *args.overrides])
+    configure_threads(cfg.get("threads"))
+    t0 = time.monotonic()
+    _, data = collect_phase(cfg)
+    wm = load_world_model(world_model_phase(cfg, data)["model"])
+    model = LatentModel(wm, to_plain(cfg.world_model.train), Path("outputs/bench/unused"))
+
+    def enc(px: torch.Tensor) -> torch.Tensor:
+        return torch.cat([model.encode(p) for p in px.split(256)])
+
+    splits = [split_by_episode(f) for f in _robot_frames(data)]
+    train = torch.cat([t for t, _ in splits])
+    held = torch.cat([h for _, h in splits])
+    clf = privileged_classifiers(cfg, train, model.encode)
+    out: dict = {"overrides": args.overrides, "task": cfg.task.name}
+
+    if "probe" not in args.skip:
+        z_tr, z_he = enc(train.get(keys.PIXELS)), enc(held.get(keys.PIXELS))
+        probe = {}
+        for name in ("ee_pos", "cup_pos", "grip", "cup_grasped"):
+            y_tr = train.get((keys.STATE, name)).float().reshape(len(train), -1)
+            y_he = held.get((keys.STATE, name)).float().reshape(len(held), -1)
+            if name == "cup_pos":  # the cup's height barely varies: xy only
+                y_tr, y_he = y_tr[:, :2], y_he[:, :2]
+            probe[name] = probe_r2(z_tr, y_tr, z_he, y_he)
+        out["probe_r2"] = probe
+        print("probe (held-out R^2 of an MLP from the latent):", probe, flush=True)
+
+    env = SimRobot(make_env(cfg, "robot", setting=args.setting, seed=int(cfg.seed) + 1))
+    if "landscape" not in args.skip:
+        grid = [torch.tensor([dx, dy, dz, -1.0])
+                for dx, dy, dz in itertools.product((-1.0, 0.0, 1.0), repeat=3)]
+        acts = torch.stack(grid)[:, None, :].expand(-1, args.k, -1)
+        rows = []
+        for i in range(args.starts):
+            px0, _ = env.reset(seed=TUNING_SEED + i)
+            snap = env.snapshot()
+            true, finals = [], []
+            for a in grid:
+                env.restore(snap)
+                for _ in range(args.k):
+                    px, st = env.step(a)
+                true.append(-float((st["ee_pos"] - st["cup_pos"]).norm()))
+                finals.append(torch.as_tensor(px))
+            true_t = torch.tensor(true)
+            real = clf.log_prob(enc(torch.stack(finals)), 1)
+            pred_z = wm.open_loop(torch.as_tensor(px0)[None].expand(len(grid), -1, -1, -1), acts)
+            pred = clf.log_prob(pred_z[:, -1], 1)
+            best = int(true_t.argmax())
+            rows.append({"real_vs_true": spearman(real, true_t),
+                         "pred_vs_true": spearman(pred, true_t),
+                         "pred_vs_real": spearman(pred, real),
+                         "best_rank_real": int((real > real[best]).sum()),
+                         "best_rank_pred": int((pred > pred[best]).sum())})
+        out["landscape"] = {k: round(float(np.mean([r[k] for r in rows])), 2) for k in rows[0]}
+        print(f"landscape (k={args.k}, {args.starts} starts):", out["landscape"], flush=True)
+
+    if "mpc" not in args.skip:
+        planner = build_planner(cfg, wm)
+        reward = log_prob_reward(clf, args.goal)
+        runs = []
+        for i in range(args.starts):
+            px, st = env.reset(seed=TUNING_SEED + i)
+            planner.reset()
+            dmin, hit, held_any = 9.0, -1, False
+            for t in range(args.steps):
+                z = model.encode(torch.as_tensor(px)[None])
+                a = planner.plan(z, reward).reshape(-1).clamp(-1, 1)
+                px, st = env.step(a)
+                d = float((st["ee_pos"] - st["cup_pos"]).norm())
+                dmin = min(dmin, d)
+                held_any |= bool(st["cup_grasped"] > 0.5)
+                if hit < 0 and bool(st["predicates"][args.goal - 1]):
+                    hit = t + 1
+                if args.trace:
+                    c = float(clf.prob(model.encode(torch.as_tensor(px)[None]), args.goal))
+                    print(f"  start {i} t={t + 1}: tcp {st['ee_pos'].numpy().round(3)} cup "
+                          f"{st['cup_pos'].numpy().round(3)} C_{args.goal}={c:.3f}")
+            runs.append({"reached_step": hit, "closest_tcp_cup_m": round(dmin, 3),
+                         "cup_held": held_any})
+        out["mpc"] = {"goal": args.goal, "setting": args.setting, "starts": args.starts,
+                      "reached": sum(r["reached_step"] > 0 for r in runs),
+                      "median_closest_tcp_cup_m": float(np.median(
+                          [r["closest_tcp_cup_m"] for r in runs])),
+                      "cup_held": sum(r["cup_held"] for r in runs), "runs": runs}
+        print(f"MPC towards stage {args.goal} from '{args.setting}' ({args.starts} starts, "
+              f"{args.steps} steps): reached {out['mpc']['reached']}, median closest "
+              f"tcp-cup {out['mpc']['median_closest_tcp_cup_m']:.3f} m, cup held in "
+              f"{out['mpc']['cup_held']}", flush=True)
+    out["wall_s"] = round(time.monotonic() - t0, 1)
+    dest = Path("outputs/bench/latent_probe.json")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(json.dumps(out, indent=2))
+    print(f"wrote {dest} ({out['wall_s']} s). Rerun: PYTHONPATH=. .venv/bin/python "
+          f"benchmarks/bench_latent_probe.py [--goal G --setting S] [-- overrides]")
+
+
+if __name__ == "__main__":
+    main()
