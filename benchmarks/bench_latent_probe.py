@@ -112,6 +112,7 @@ def main() -> None:
     held = torch.cat([h for _, h in splits])
     clf = privileged_classifiers(cfg, train, model.encode)
     out: dict = {"overrides": args.overrides, "task": cfg.task.name}
+    Path("outputs/bench").mkdir(parents=True, exist_ok=True)
 
     if "probe" not in args.skip:
         z_tr, z_he = enc(train.get(keys.PIXELS)), enc(held.get(keys.PIXELS))
@@ -175,6 +176,11 @@ def main() -> None:
                     c = float(clf.prob(model.encode(torch.as_tensor(px)[None]), args.goal))
                     print(f"  start {i} t={t + 1}: tcp {st['ee_pos'].numpy().round(3)} cup "
                           f"{st['cup_pos'].numpy().round(3)} C_{args.goal}={c:.3f}")
+            if args.trace:  # the frame the planner ended on (what the classifier scored)
+                import imageio.v3 as iio
+
+                frame = np.asarray(px).repeat(4, 0).repeat(4, 1)
+                iio.imwrite(f"outputs/bench/latent_probe_goal{args.goal}_start{i}.png", frame)
             runs.append({"reached_step": hit, "closest_tcp_cup_m": round(dmin, 3),
                          "cup_held": held_any})
         out["mpc"] = {"goal": args.goal, "setting": args.setting, "starts": args.starts,
