@@ -72,7 +72,8 @@ def validate_config(cfg: DictConfig) -> None:
     _positive_budgets(cfg)
     from avid_rl.threads import thread_share
 
-    _check("threads", lambda: thread_share(OmegaConf.select(cfg, "threads", default=None)))
+    _check("threads", lambda: thread_share(OmegaConf.select(cfg, "threads", default=None),
+                                           busy=0.0))
     model = _check("world_model.build", lambda: build_world_model(cfg))
     _check("classifier.build", lambda: build_classifiers(cfg))
     _check("planner", lambda: build_planner(cfg, model))

@@ -76,7 +76,8 @@ job: main
 run_dir: null  # null: Hydra's run folder (hydra.run.dir below)
 device: cpu
 # torch intra-op threads; null = the CPUs this process may use (affinity mask, cgroup quota)
-# divided by the jobs a sweep runs side by side (avid_rl/threads.py)
+# that other processes are not keeping busy at start-up, divided by the jobs a sweep runs
+# side by side (avid_rl/threads.py; measured in benchmarks/bench_threads.py)
 threads: null
 # Artefacts of each phase are cached under here by a hash of the config they depend on,
 # so a rerun (or another run sharing a phase) reuses them instead of recomputing.

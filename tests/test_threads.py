@@ -30,7 +30,32 @@ def test_share_follows_quota_and_parallel_jobs(monkeypatch: pytest.MonkeyPatch) 
     monkeypatch.setenv(threads.PARALLEL_JOBS_ENV, "2")
     assert threads.thread_share() == 1
     monkeypatch.setenv(threads.PARALLEL_JOBS_ENV, "1")
-    assert threads.thread_share() == 3
+    assert threads.thread_share(busy=0.0) == 3
     assert threads.thread_share(5) == 5  # an explicit threads= wins
     with pytest.raises(ValueError, match="threads"):
         threads.thread_share(0)
+
+
+def test_busy_cpus_leave_their_share_to_others(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beside another CPU-bound process, one thread fewer (benchmarks/bench_threads.py:
+    2 threads beside a competitor ran CycleGAN steps 1.8x slower than 1 thread)."""
+    monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(threads, "cgroup_cpu_limit", lambda: None)
+    monkeypatch.delenv(threads.PARALLEL_JOBS_ENV, raising=False)
+    monkeypatch.setattr(threads.os, "cpu_count", lambda: 2)
+    samples = iter([(1000, 4000), (1000 + 100, 4000 + 200)])  # half of both CPUs busy
+    monkeypatch.setattr(threads, "_cpu_times", lambda stat=None: next(samples))
+    assert threads.busy_cpus(sample_s=0.0) == pytest.approx(1.0)
+    assert threads.thread_share(busy=1.0) == 1
+    assert threads.thread_share(busy=0.2) == 2
+    assert threads.thread_share(busy=5.0) == 1  # never below one thread
+    monkeypatch.setenv(threads.PARALLEL_JOBS_ENV, "2")  # a sweep's siblings: by count
+    assert threads.thread_share(busy=1.0) == 1
+
+
+def test_proc_stat_is_parsed(tmp_path: Path) -> None:
+    stat = tmp_path / "stat"
+    stat.write_text("cpu  100 0 50 800 50 0 0 0 0 0\ncpu0 50 0 25 400 25 0 0 0 0 0\n")
+    assert threads._cpu_times(stat) == (150, 1000)  # busy = all - idle - iowait
+    assert threads._cpu_times(tmp_path / "missing") is None
+    assert threads.busy_cpus(sample_s=0.0, stat=tmp_path / "missing") == 0.0
