@@ -459,3 +459,26 @@ def test_tcn_reward_prefers_the_time_aligned_target() -> None:
     r = reward(z)  # t=0: steps target t=1 (0.5 bright) then t=2 (1.0)
     assert r.shape == (1, 2, 2)
     assert r[0, 0, 0] > r[0, 1, 0] and r[0, 1, 1] > r[0, 0, 1]
+
+
+def test_pixel_cem_is_the_one_cem_and_climbs_the_pixel_reward() -> None:
+    """The pixel-space ablation plans with LatentCEM over flattened frames: with dynamics
+    that brighten the frame by action[0] and a classifier that likes bright frames, the
+    plan pushes action[0] up."""
+    from avid_rl.methods.pixel_space import PixelCEM
+    from avid_rl.planners import LatentCEM
+
+    class Brighten(torch.nn.Module):
+        def forward(self, x, a):
+            return x + 0.1 * a[:, :1, None, None]
+
+    class LikesBright:
+        def log_prob(self, x, stage):
+            return torch.nn.functional.logsigmoid(x.mean(dim=(1, 2, 3)) * 10 - 2)
+
+    cem = PixelCEM(Brighten(), LikesBright(), horizon=3, num_candidates=32, num_elites=4,
+                   iterations=3, seed=0, image_size=8)
+    assert isinstance(cem.cem, LatentCEM)
+    plan = cem.plan(torch.zeros(8, 8, 3, dtype=torch.uint8), stage=1)
+    assert plan.shape == (3, 4) and plan.abs().max() <= 1
+    assert (plan[:, 0] > 0.5).all()

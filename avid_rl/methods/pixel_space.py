@@ -139,49 +139,56 @@ def fit_dynamics(model: PixelDynamics, obs: torch.Tensor, actions: torch.Tensor,
                            name="pixel_dynamics", logger=logger)
 
 
+class PixelDynamicsModel(nn.Module):
+    """Pixel dynamics seen as a "latent" model: the state is the flattened float frame, so
+    the one CEM (:class:`~avid_rl.planners.LatentCEM`) plans in pixel space too."""
+
+    def __init__(self, model: PixelDynamics, frame_shape: tuple[int, int, int]) -> None:
+        super().__init__()
+        self.model, self.frame_shape = model, tuple(frame_shape)
+
+    def flat(self, frame: torch.Tensor) -> torch.Tensor:
+        return frame.reshape(*frame.shape[:-3], -1)
+
+    def frames(self, state: torch.Tensor) -> torch.Tensor:
+        return state.reshape(*state.shape[:-1], *self.frame_shape)
+
+    def transition(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = self.frames(state.reshape(-1, state.shape[-1]))
+        nxt = self.model(x, action.reshape(-1, action.shape[-1]))
+        return self.flat(nxt).reshape(state.shape)
+
+
 class PixelCEM:
-    """CEM over action sequences scored by ``log C_stage`` of pixel-model predictions."""
+    """CEM in pixel space: :class:`~avid_rl.planners.LatentCEM` (the one CEM) over
+    :class:`PixelDynamicsModel`, scored by ``log C_stage`` of the predicted frames."""
 
     def __init__(self, model: PixelDynamics, classifiers: PixelStageClassifiers,
                  horizon: int = 5, num_candidates: int = 64, num_elites: int = 8,
                  iterations: int = 3, init_std: float = 1.0, min_std: float = 0.05,
-                 reward_on: str = "last", seed: int = 0) -> None:
-        if not 1 <= num_elites <= num_candidates:
-            raise ValueError(f"num_elites must be in [1, {num_candidates}], got {num_elites}")
-        if reward_on not in ("all", "last"):
-            raise ValueError(f"reward_on must be 'all' or 'last', got {reward_on!r}")
-        self.model, self.classifiers = model, classifiers
-        self.horizon, self.num_candidates, self.num_elites = horizon, num_candidates, num_elites
-        self.iterations, self.init_std, self.min_std = iterations, init_std, min_std
-        self.reward_on = reward_on
-        self.gen = torch.Generator().manual_seed(int(seed))
+                 reward_on: str = "last", seed: int = 0, image_size: int = 64) -> None:
+        from avid_rl.planners import LatentCEM
 
-    @torch.no_grad()
-    def scores(self, frame: torch.Tensor, actions: torch.Tensor, stage: int) -> torch.Tensor:
-        """Predicted return [N] of ``actions [N, H, 4]`` from float ``frame [1, 3, H, W]``."""
-        x = frame.expand(actions.shape[0], -1, -1, -1)
-        total = torch.zeros(actions.shape[0])
-        for t in range(actions.shape[1]):
-            x = self.model(x, actions[:, t])
-            if self.reward_on == "all" or t == actions.shape[1] - 1:
-                total = total + self.classifiers.log_prob(x, stage)
-        return total
+        self.model, self.classifiers = model, classifiers
+        self.dynamics = PixelDynamicsModel(model, (3, image_size, image_size))
+        self.horizon = int(horizon)
+        self.stage = 1
+        self.cem = LatentCEM(self.dynamics, self._reward, action_dim=4, horizon=horizon,
+                             num_candidates=num_candidates, num_elites=num_elites,
+                             iterations=iterations, init_std=init_std, min_std=min_std,
+                             warm_start=False, reward_on=reward_on, keep_mean=True,
+                             fused=False, seed=seed)
+
+    def _reward(self, states: torch.Tensor) -> torch.Tensor:
+        frames = self.dynamics.frames(states.reshape(-1, states.shape[-1]))
+        return self.classifiers.log_prob(frames, self.stage).reshape(states.shape[:-1])
 
     @torch.no_grad()
     def plan(self, pixels: torch.Tensor, stage: int) -> torch.Tensor:
         """Action sequence [H, 4] towards ``C_stage`` from uint8 ``pixels [H, W, 3]``."""
-        frame = to_net(pixels)
-        mean = torch.zeros(self.horizon, 4)
-        std = torch.full_like(mean, self.init_std)
-        for _ in range(self.iterations):
-            noise = torch.randn(self.num_candidates, self.horizon, 4, generator=self.gen)
-            cand = (mean + std * noise).clamp(-1, 1)
-            cand[0] = mean
-            s = self.scores(frame, cand, stage)
-            elites = cand[s.topk(self.num_elites).indices]
-            mean = elites.mean(0)
-            std = (elites.std(0) if self.num_elites > 1 else std).clamp(min=self.min_std)
-        return mean.clamp(-1, 1)
+        self.stage = int(stage)
+        state = self.dynamics.flat(to_net(pixels))  # [1, 3*H*W]
+        return self.cem.plan(state.reshape(1, -1))[0].clamp(-1, 1)
 
 
 class PixelStagePolicy:
@@ -252,7 +259,7 @@ class PixelSpaceRunner(MethodRunner):
                                      logger=self.logger)
         save_checkpoint({"dynamics": dyn.state_dict(), "classifiers": clf.state_dict()},
                         out_dir / "pixel_space.pt")
-        planner = PixelCEM(dyn, clf, seed=seed, **self.planner_cfg)
+        planner = PixelCEM(dyn, clf, seed=seed, image_size=size, **self.planner_cfg)
         policy = PixelStagePolicy(planner, self.replan_every)
         pretraining = len(random)
         if translator is not None and "human_random" in datasets:
