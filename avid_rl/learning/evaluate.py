@@ -43,6 +43,7 @@ from avid_rl.learning.stagewise import (
     Planner,
     classifier_prob,
     load_checkpoint,
+    mpc_segment,
     observed_latent,
     plan_action,
 )
@@ -235,12 +236,10 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
 
     def mpc(goal: int, n: int) -> bool:
         policy.reset()
-        for _ in range(n):
-            if cfg.stop_on_threshold and policy.prob(current[0], current[1], goal) > cfg.alpha:
-                return True
-            if not step(goal):
-                return False
-        return True
+        _, completed = mpc_segment(n, lambda: policy.prob(current[0], current[1], goal),
+                                   lambda: step(goal), cfg.alpha, cfg.stop_on_threshold,
+                                   track_highest=False)
+        return completed
 
     tries: list[int] = []
     passed = 0

@@ -261,6 +261,28 @@ def plan_action(planner: Planner, classifiers: Classifiers, latent: torch.Tensor
 DERIVED_KEYS = (keys.LATENT, keys.REWARD)
 
 
+def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], alpha: float,
+                stop_on_threshold: bool = True, track_highest: bool = True
+                ) -> tuple[float, bool]:
+    """The MPC segment that Algorithm 1 and the evaluation both run: up to ``steps`` env
+    steps towards one goal. Before each step ``prob()`` scores the current frame with C_goal;
+    once it is above ``alpha`` (with ``stop_on_threshold``) the segment stops early.
+    ``act()`` plans, executes one action and returns False when the segment must end (an
+    unrecoverable state at evaluation). Returns (the highest C_goal seen on the frames it
+    planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
+    ``track_highest`` the frames are not scored at all (evaluation needs no diagnostic)."""
+    highest = 0.0
+    for _ in range(int(steps)):
+        if stop_on_threshold or track_highest:
+            p = float(prob())
+            highest = max(highest, p)
+            if stop_on_threshold and p > alpha:
+                return highest, True
+        if not act():
+            return highest, False
+    return highest, True
+
+
 def _state_td(state: dict[str, Any]) -> TensorDict:
     return TensorDict({k: torch.as_tensor(v) for k, v in state.items()
                        if k not in DERIVED_KEYS}, batch_size=[])
@@ -533,15 +555,15 @@ class StageWiseTrainer:
 
         Returns the highest C_goal seen on the frames it planned from (a diagnostic)."""
         self.planner.reset()
-        highest = 0.0
-        for _ in range(steps):
-            latent = self._latent_current()
-            prob = self._prob_current(goal)
-            highest = max(highest, prob)
-            if self.cfg.stop_on_threshold and prob > self.cfg.alpha:
-                return highest
-            action = plan_action(self.planner, self.classifiers, latent, goal, self.action_dim)
-            self._env_step(action, goal)
+
+        def act() -> bool:
+            action = plan_action(self.planner, self.classifiers, self._latent_current(), goal,
+                                 self.action_dim)
+            self._env_step(action, goal)  # an unrecoverable state raises _Intervention
+            return True
+
+        highest, _ = mpc_segment(steps, lambda: self._prob_current(goal), act, self.cfg.alpha,
+                                 self.cfg.stop_on_threshold)
         return highest
 
     def _explore(self, goal: int, attempt_index: int) -> None:
