@@ -34,6 +34,10 @@ import aggregate  # noqa: E402
 METHODS = ("avid", "bc", "bco", "full_video", "pixel_space", "tcn")
 TASKS = ("coffee", "cup_retrieval")
 LAUNCHERS = ("basic", "joblib", "submitit_local", "submitit_slurm", "ray")
+# Ray runs the jobs itself (one Ray task per job, see run_on_ray), not through
+# hydra-ray-launcher: its 1.2.2 pins cloudpickle<3, which joblib 1.6 (the joblib
+# launcher's dependency) refuses, so the two launchers cannot be installed together.
+RAY = "ray"
 
 
 def _csv(value: str) -> list[str]:
@@ -76,12 +80,50 @@ def build_commands(methods: Sequence[str], tasks: Sequence[str], seeds: Sequence
                 run_dir = sweep_dir / ".warm" / f"{task}-seed{seed}"
                 pre.append([*base, f"job={job}", f"task={task}", f"seed={seed}",
                             f"preset={preset}", f"hydra.run.dir={run_dir}", *overrides])
+    if launcher == RAY:  # one command per job, run as Ray tasks (run_on_ray)
+        jobs = []
+        for method in methods:
+            for task in tasks:
+                for seed in seeds:
+                    name = f"method={method},seed={seed},task={task}"  # Hydra's override_dirname
+                    jobs.append([*base, f"method={method}", f"task={task}", f"seed={seed}",
+                                 f"preset={preset}", f"hydra.run.dir='{sweep_dir / name}'",
+                                 "++method.raise_errors=false", *overrides])
+        return pre, jobs
     multirun = [*base, "-m", f"method={','.join(methods)}", f"task={','.join(tasks)}",
                 f"seed={','.join(seeds)}", f"preset={preset}", f"+launcher={launcher}",
                 f"hydra.sweep.dir={sweep_dir}",
                 "hydra.job.config.override_dirname.exclude_keys=[launcher,method.raise_errors]",
                 "++method.raise_errors=false", *overrides]
     return pre, multirun
+
+
+def run_on_ray(jobs: Sequence[Sequence[str]], env: dict[str, str],
+               address: str | None = None, cpus_per_job: int = 1) -> int:
+    """Run each job command as a Ray task (a fresh worker process per job: MuJoCo and EGL
+    state are per process) on a local Ray (``address=None``) or a running cluster
+    (``"auto"`` or ``ray://host:10001``); the highest exit code."""
+    import ray
+
+    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+             **({} if address else {"num_cpus": max(1, available_cpus())}))
+    try:
+        @ray.remote(num_cpus=cpus_per_job, max_calls=1)
+        def run(cmd: list[str], job_env: dict[str, str]) -> int:
+            return subprocess.call(cmd, env=job_env)
+
+        side_by_side = max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus_per_job)
+        job_env = {**env, "AVID_RL_PARALLEL_JOBS": str(min(side_by_side, len(jobs)))}
+        codes = ray.get([run.remote(list(cmd), job_env) for cmd in jobs])
+    finally:
+        ray.shutdown()
+    return max(codes, default=0)
+
+
+def available_cpus() -> int:
+    from avid_rl.threads import available_cpus as cpus
+
+    return cpus()
 
 
 def parallel_jobs(launcher: str) -> int:
@@ -114,6 +156,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--allow-failures", action="store_true",
                     help="exit 0 even if some runs failed (they are in the tables either way)")
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
+    ap.add_argument("--ray-address", default=None,
+                    help="--launcher ray: a running cluster ('auto', 'ray://host:10001'); "
+                         "default: a local Ray on this machine")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job")
     args = ap.parse_args(argv)
     sweep_dir = (args.sweep_dir or Path("outputs/sweeps") /
@@ -121,8 +166,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     pre, multirun = build_commands(args.methods, args.tasks, args.seeds, args.preset,
                                    args.launcher, sweep_dir, args.overrides, not args.no_warm,
                                    args.entry)
+    jobs = multirun if args.launcher == RAY else [multirun]
     if args.dry_run:
-        for cmd in [*pre, multirun]:
+        for cmd in [*pre, *jobs]:
             print(" ".join(cmd))
         return 0
     env = dict(os.environ)
@@ -136,8 +182,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"sweep: warming the cache failed (exit {rc}); jobs would fail too",
                   file=sys.stderr)
             return rc
-    print("+", " ".join(multirun), flush=True)
-    rc = subprocess.call(multirun, env=env)
+    if args.launcher == RAY:
+        print(f"+ {len(jobs)} jobs as Ray tasks", flush=True)
+        rc = run_on_ray(jobs, env, address=args.ray_address)
+    else:
+        print("+", " ".join(multirun), flush=True)
+        rc = subprocess.call(multirun, env=env)
     if rc:
         print(f"sweep: the multirun exited with {rc}; aggregating what it left",
               file=sys.stderr)

@@ -63,3 +63,36 @@ def test_smoke_sweep_submitit_local(tmp_path: Path) -> None:
     assert t1["bc"]["robot_actions"] == "True" and float(t1["bc"]["pretraining"]) == 0
     assert float(t1["pixel_space"]["online"]) == 0 and t1["pixel_space"]["stage_aware"] == "True"
     assert "Behavioral Cloning" in (agg / "table2.md").read_text()
+
+
+def _sweep(out: Path, launcher: str, cache: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, AVID_RL_CACHE=str(cache), OMP_NUM_THREADS="1")
+    return subprocess.run(
+        [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods", "bc,bco", "--tasks",
+         "coffee", "--seeds", "0", "--preset", "smoke", "--launcher", launcher,
+         "--sweep-dir", str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
+        timeout=900)
+
+
+def test_two_job_sweep_on_a_local_ray_cluster_matches_the_basic_launcher(tmp_path: Path
+                                                                          ) -> None:
+    """Two smoke jobs as Ray tasks on a Ray started for the test (local, no network);
+    Table II and the runs aggregate exactly as the same jobs under Hydra's basic launcher."""
+    cache = tmp_path / "cache"
+    ray_run = _sweep(tmp_path / "ray", "ray", cache)
+    assert ray_run.returncode == 0, ray_run.stdout[-3000:] + ray_run.stderr[-3000:]
+    assert "2 jobs as Ray tasks" in ray_run.stdout
+    basic = _sweep(tmp_path / "basic", "basic", cache)
+    assert basic.returncode == 0, basic.stdout[-3000:] + basic.stderr[-3000:]
+
+    def table(root: Path, name: str, drop: tuple[str, ...] = ()) -> list[dict]:
+        rows = list(csv.DictReader((root / "aggregate" / name).open()))
+        return sorted(({k: v for k, v in r.items() if k not in drop} for r in rows),
+                      key=lambda r: sorted(r.items()))
+
+    assert table(tmp_path / "ray", "table2.csv") == table(tmp_path / "basic", "table2.csv")
+    drop = ("folder", "wall_time_s", "run_dir", "path")
+    ray_runs = table(tmp_path / "ray", "runs.csv", drop)
+    assert sorted(r["method"] for r in ray_runs) == ["bc", "bco"]
+    assert {r["status"] for r in ray_runs} == {"ok"}
+    assert ray_runs == table(tmp_path / "basic", "runs.csv", drop)
