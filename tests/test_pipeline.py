@@ -85,4 +85,16 @@ def test_a_failed_phase_leaves_no_empty_folder(tmp_path: Path) -> None:
 
     with pytest.raises(RuntimeError):
         phase.ensure(fail_after_a_checkpoint)
-    assert (phase.dir / "checkpoint.pt").is_file() and not phase.done  # resumable, not reused
+    # nothing under the real name; the checkpoint waits in the partial folder for the rerun
+    assert not phase.dir.exists() and not phase.done
+    assert (phase.partial / "checkpoint.pt").is_file()
+
+    def resume(out: Path) -> dict:
+        assert (out / "checkpoint.pt").is_file()  # the rerun works where the last one stopped
+        (out / "result.txt").write_text("done")
+        return {"result": str(out / "result.txt")}
+
+    summary = phase.ensure(resume)
+    assert phase.done and not phase.partial.exists()
+    assert summary["result"] == str(phase.dir / "result.txt")  # paths follow the rename
+    assert (phase.dir / "result.txt").read_text() == "done"

@@ -4,9 +4,11 @@ classifiers.
 Each phase's output is cached under ``cfg.cache_dir/<phase>/<key>``, where the key hashes
 exactly the config sections the phase depends on (its own and its inputs'). A rerun, or a
 run that shares a phase with an earlier one (a different planner, say), reuses the
-output instead of recomputing it. A phase folder counts only once its ``done.json`` is
-written, so an interrupted phase is redone, never half-reused. The jobs that run them are
-in :mod:`avid_rl.jobs`.
+output instead of recomputing it. A phase is written into ``<key>.partial`` and renamed to
+``<key>`` only once it has succeeded (with its ``done.json``), so a folder under the real
+name is always complete and an interrupted phase is redone (resuming from a training
+checkpoint left in its partial folder), never half-reused. The jobs that run them are in
+:mod:`avid_rl.jobs`.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from avid_rl.runs.components import build_classifiers, build_world_model, to_pla
 log = logging.getLogger("avid_rl")
 
 DONE_FILE = "done.json"
+PARTIAL_SUFFIX = ".partial"  # a phase folder being written (see Phase.ensure)
 # classifiers.pt holds its training images (v2), not latents of the encoder of the day (v1)
 CLASSIFIERS_FORMAT = 2
 
@@ -85,24 +88,40 @@ class Phase:
         """The finished phase's ``done.json``."""
         return json.loads((self.dir / DONE_FILE).read_text())
 
+    @property
+    def partial(self) -> Path:
+        """Where an unfinished phase works: renamed to :attr:`dir` only once it succeeds."""
+        return self.dir.with_name(self.dir.name + PARTIAL_SUFFIX)
+
     def ensure(self, run: Callable[[Path], dict[str, Any]]) -> dict[str, Any]:
-        """The cached summary, or ``run(self.dir)``'s (plus its wall time), then cached."""
+        """The cached summary, or ``run(folder)``'s (plus its wall time), then cached.
+
+        ``run`` works in :attr:`partial`; on success its ``done.json`` is written there and
+        the folder is renamed to :attr:`dir` in one step, so a phase folder under its real
+        name is always complete. A failed run leaves nothing under the real name: an empty
+        partial folder is removed; one holding a training checkpoint stays where it is, and
+        the next run of the phase resumes from it.
+        """
         if self.done:
             log.info("%s: reusing %s", self.name, self.dir)
             return self.summary()
-        self.dir.mkdir(parents=True, exist_ok=True)
+        if self.dir.exists():  # a folder without done.json (an older layout): start over
+            shutil.rmtree(self.dir)
+        work = self.partial
+        work.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         log.info("%s: running -> %s", self.name, self.dir)
         try:
-            summary = {**run(self.dir), "wall_time_s": time.perf_counter() - start}
+            summary = {**run(work), "wall_time_s": time.perf_counter() - start}
         except BaseException:
-            # a failed phase leaves no empty shell behind; a training checkpoint inside it
-            # stays (rerunning resumes from it, and without done.json it is never reused)
-            if not any(p.is_file() for p in self.dir.rglob("*")):
-                shutil.rmtree(self.dir, ignore_errors=True)
+            if not any(p.is_file() for p in work.rglob("*")):
+                shutil.rmtree(work, ignore_errors=True)
             raise
-        atomic_write_text(self.dir / DONE_FILE, json.dumps(summary, indent=2, default=str))
-        return summary
+        # paths the phase reported point into the partial folder: point them at the real one
+        text = json.dumps(summary, indent=2, default=str).replace(str(work), str(self.dir))
+        atomic_write_text(work / DONE_FILE, text)
+        work.rename(self.dir)
+        return json.loads(text)
 
 
 def collect_phase(cfg: DictConfig) -> tuple[Phase, dict[str, Any]]:
