@@ -16,8 +16,7 @@ from typing import Any
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-DEFAULT_LOGGER = {"name": "csv", "dir_arg": "log_dir",
-                  "build": {"_target_": "torchrl.record.loggers.CSVLogger", "_partial_": True}}
+DEFAULT_LOGGER = "csv"  # conf/logger/csv.yaml: what a config without a logger group gets
 
 
 def check_logger(logger_cfg: DictConfig | dict[str, Any]) -> None:
@@ -38,7 +37,11 @@ def check_logger(logger_cfg: DictConfig | dict[str, Any]) -> None:
 def make_logger(logger_cfg: DictConfig | dict[str, Any] | None, component: str,
                 log_dir: str | os.PathLike) -> Any:
     """A TorchRL logger named ``component`` writing under ``log_dir`` (``None``: CSV)."""
-    node = OmegaConf.create(DEFAULT_LOGGER if logger_cfg is None else logger_cfg)
+    if logger_cfg is None:
+        from avid_rl import config_dir
+
+        logger_cfg = OmegaConf.load(Path(config_dir()) / "logger" / f"{DEFAULT_LOGGER}.yaml")
+    node = OmegaConf.create(logger_cfg)
     check_logger(node)
     folder = Path(log_dir)
     folder.mkdir(parents=True, exist_ok=True)

@@ -171,7 +171,6 @@ class PixelCEM:
 
         self.model, self.classifiers = model, classifiers
         self.dynamics = PixelDynamicsModel(model, (3, image_size, image_size))
-        self.horizon = int(horizon)
         self.stage = 1
         self.cem = LatentCEM(self.dynamics, self._reward, action_dim=4, horizon=horizon,
                              num_candidates=num_candidates, num_elites=num_elites,

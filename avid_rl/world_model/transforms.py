@@ -87,11 +87,14 @@ class ClassifierReward(Transform):
     def _apply_transform(self, latent: torch.Tensor) -> torch.Tensor:
         return self.classifiers.log_prob(latent, self.stage).unsqueeze(-1)
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+    def _latent(self, next_tensordict: TensorDictBase) -> torch.Tensor:
         latent = next_tensordict.get(self.in_keys[0], None)
         if latent is None:
             raise KeyError(f"ClassifierReward needs {self.in_keys[0]!r} (put LatentEncode first)")
-        next_tensordict.set(self.out_keys[0], self._apply_transform(latent))
+        return latent
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self._apply_transform(self._latent(next_tensordict)))
         return next_tensordict
 
     @torch.no_grad()
@@ -100,9 +103,7 @@ class ClassifierReward(Transform):
         goal = tensordict.get(self.stage_key, None) if self.stage_key is not None else None
         if goal is None:
             return self._call(next_tensordict)
-        latent = next_tensordict.get(self.in_keys[0], None)
-        if latent is None:
-            raise KeyError(f"ClassifierReward needs {self.in_keys[0]!r} (put LatentEncode first)")
+        latent = self._latent(next_tensordict)
         goal = torch.as_tensor(goal).reshape(latent.shape[:-1])
         reward = torch.empty(latent.shape[:-1], dtype=torch.float32, device=latent.device)
         for g in goal.unique().tolist():  # usually one goal for the whole batch
