@@ -109,6 +109,24 @@ def test_quantities_and_predicates_mirror_the_task(cfg, task: str, setting: str)
     assert shaped_reward(task, q, 0).shape == (1,)
 
 
+def test_reach_predicates_mirror_the_task_along_a_scripted_demo(cfg) -> None:
+    """Both of reach's stage predicates become true on the way, and the quantity version
+    agrees with the task's own at every step (so rung 1 scores what evaluation scores)."""
+    from avid_rl.sim.scripted import ScriptedController
+
+    env = robot(cfg, task="reach").env
+    composer_env = env.composer_env
+    controller = ScriptedController("reach", "robot", rng=0, noise=0.0)
+    controller.reset(composer_env)
+    seen = np.zeros(2, dtype=bool)
+    for _ in range(40):
+        composer_env.step(controller.act())
+        preds = composer_env.task.stage_predicates(env.physics)
+        np.testing.assert_array_equal(quantity_predicates("reach", sim_quantities(env))[0], preds)
+        seen |= preds
+    assert seen.all()
+
+
 def test_mpc_reduces_gripper_to_cup_distance(cfg) -> None:
     bot = robot(cfg)
     env = bot.env

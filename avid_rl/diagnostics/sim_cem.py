@@ -35,12 +35,13 @@ from avid_rl.planners.base import check_cem_sizes
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
+from avid_rl.sim.tasks.reach import OVER_CUP_HEIGHT, OVER_CUP_RADIUS
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
 HOME_Z = 0.24  # stage 0 target height of the tcp: the middle of the reset range
-NUM_STAGES = {"coffee": 3, "cup_retrieval": 5}
+NUM_STAGES = {"coffee": 3, "cup_retrieval": 5, "reach": 2}
 PAD_BELOW_TCP = 0.024  # finger pads reach this far below the tcp
 _GRASP_RANGE = 0.08  # contacts are only checked with the tcp this close to the object
 
@@ -51,7 +52,8 @@ _TASK_SITES = {
     "cup_retrieval": {"handle": "drawer_cabinet/handle", "inside": "drawer_cabinet/inside",
                       "top": "drawer_cabinet/top_centre"},
 }
-_TASK_JOINTS = {"coffee": "coffee_machine/button_slide",
+_TASK_SITES["reach"] = _TASK_SITES["coffee"]  # reach is the coffee scene
+_TASK_JOINTS = {"coffee": "coffee_machine/button_slide", "reach": "coffee_machine/button_slide",
                 "cup_retrieval": "drawer_cabinet/drawer_slide"}
 _FINGERS = ("sawyer/finger_left_slide", "sawyer/finger_right_slide")
 _PADS = ("sawyer/finger_left_pad", "sawyer/finger_right_pad")
@@ -142,7 +144,7 @@ class _SceneReader:
             "cup_up": axis_z,
             "cup_held": held_cup.astype(np.float64),
         }
-        if self.task_name == "coffee":
+        if self.task_name in ("coffee", "reach"):
             depth = -qpos[:, self.task_adr]
             top = site["button_top"].copy()
             top[:, 2] -= depth  # exactly as CoffeeMachine.button_top computes it
@@ -157,7 +159,7 @@ class _SceneReader:
 # Predicates (0-based) that a task's own initial states satisfy, so "back at the start of
 # stage 1" ignores them: cup_retrieval's reset pose is already above the cabinet top and
 # away from the handle, i.e. "gripper_lifted" holds at most resets.
-RESET_IGNORES = {"coffee": (), "cup_retrieval": (2,)}
+RESET_IGNORES = {"coffee": (), "cup_retrieval": (2,), "reach": ()}
 
 
 def at_reset(task_name: str, preds: np.ndarray) -> np.ndarray:
@@ -200,6 +202,11 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
     def upright_on(z: np.ndarray) -> np.ndarray:
         return (up >= UPRIGHT_COS) & (cup[..., 2] >= z - 0.006) & (cup[..., 2] <= z + 0.015)
 
+    if task_name == "reach":
+        lo, hi = OVER_CUP_HEIGHT
+        rel_z = ee[..., 2] - cup[..., 2]
+        over = (_xy(ee, cup) <= OVER_CUP_RADIUS) & (rel_z >= lo) & (rel_z <= hi)
+        return np.stack([over, _above_button(ee, q["button_top"])], axis=-1)
     if task_name == "coffee":
         slot, top = q["slot_pos"], q["button_top"]
         picked = held & (cup[..., 2] >= LIFT_HEIGHT)
@@ -208,9 +215,7 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         if final_stage == "pressed":
             final = q["button_depth"] >= press_depth
         else:
-            rel_z = ee[..., 2] - top[..., 2]
-            final = ((np.linalg.norm(ee[..., :2] - top[..., :2], axis=-1) <= 0.04)
-                     & (rel_z >= -0.02) & (rel_z <= 0.05))
+            final = _above_button(ee, top)
         return np.stack([picked, in_slot, final], axis=-1)
     if task_name == "cup_retrieval":
         handle, top = q["handle_pos"], q["cabinet_top"]
@@ -226,6 +231,11 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
                   & upright_on(top[..., 2]))
         return np.stack([grasped, opened, lifted, picked, on_top], axis=-1)
     raise ValueError(f"unknown task {task_name!r}; valid tasks: {', '.join(NUM_STAGES)}")
+
+
+def _above_button(ee: np.ndarray, top: np.ndarray) -> np.ndarray:
+    rel_z = ee[..., 2] - top[..., 2]
+    return (_xy(ee, top) <= 0.04) & (rel_z >= -0.02) & (rel_z <= 0.05)
 
 
 # ------------------------------------------------------------------------ shaped reward
@@ -299,6 +309,16 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
             r = r - 2.0 * q["drawer_pos"] - 0.5 * q["handle_held"]
         return r
     bonus = preds[..., stage - 1].astype(np.float64)
+    if task_name == "reach":
+        if stage == 1:
+            target = cup.copy()
+            target[..., 2] += sum(OVER_CUP_HEIGHT) / 2
+            return -np.linalg.norm(ee - target, axis=-1) - 0.2 * grip_cmd + bonus
+        target = q["button_top"].copy()
+        target[..., 2] += 0.015
+        clear = 2.0 * np.maximum(0.0, q["button_top"][..., 2] + 0.04 - ee[..., 2]) * (
+            _xy(ee, target) > 0.04)
+        return -np.linalg.norm(ee - target, axis=-1) - clear - 0.2 * grip_cmd + bonus
     if task_name == "coffee":
         if stage == 1:
             return _pick(q, np.zeros_like(cup[..., 2])) + bonus

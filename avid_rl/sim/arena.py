@@ -39,7 +39,8 @@ COFFEE_CAMERA = CameraFraming(pos=(0.105, -0.754, 1.116), target=(0.105, 0.099, 
                               fovy=30.0)
 CUP_RETRIEVAL_CAMERA = CameraFraming(pos=(-0.06, -0.69, 1.009), target=(-0.06, 0.073, 0.1),
                                      fovy=30.0)
-CAMERA_FRAMINGS = {"coffee": COFFEE_CAMERA, "cup_retrieval": CUP_RETRIEVAL_CAMERA}
+CAMERA_FRAMINGS = {"coffee": COFFEE_CAMERA, "cup_retrieval": CUP_RETRIEVAL_CAMERA,
+                   "reach": COFFEE_CAMERA}  # reach is the coffee scene
 
 
 def look_at_xyaxes(pos, target) -> list[float]:

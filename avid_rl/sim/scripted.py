@@ -1,4 +1,4 @@
-"""Waypoint controllers that complete every stage of both tasks, for both embodiments.
+"""Waypoint controllers that complete every stage of every task, for both embodiments.
 
 A demo is a list of waypoints (end-effector target, grip, arrival tolerance, dwell). Each
 target is computed from the *current* privileged state when the waypoint becomes active
@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avid_rl.sim.tasks import TASK_NAMES, _check_choice
+from avid_rl.sim.tasks.reach import OVER_CUP_HEIGHT
 
 CUP_GRASP_HEIGHT = 0.052  # grasp point above the cup bottom (the cup's grasp site)
 CARRY_Z = 0.15  # tool centre point height when carrying the cup to the machine
@@ -94,6 +95,21 @@ class ScriptedController:
                      tol=0.008, jitter=0.2, dwell=2, label="at button"),
         ]
 
+    def _reach_plan(self, task) -> list[Waypoint]:
+        hover = sum(OVER_CUP_HEIGHT) / 2
+
+        def button(c):
+            return c.state["button_top"]
+
+        return [
+            Waypoint(lambda c: [*c.state["cup_pos"][:2], c.state["cup_pos"][2] + hover], OPEN,
+                     tol=0.012, jitter=0.3, dwell=2, label="over cup"),
+            Waypoint(lambda c: [*button(c)[:2], button(c)[2] + 0.06], OPEN, tol=0.012,
+                     jitter=0.3, label="over button"),
+            Waypoint(lambda c: [*button(c)[:2], button(c)[2] + 0.03], OPEN, tol=0.008,
+                     jitter=0.2, dwell=2, label="at button"),
+        ]
+
     def _cup_retrieval_plan(self, task) -> list[Waypoint]:
         pull = 0.17
 
@@ -150,8 +166,8 @@ class ScriptedController:
             raise ValueError(f"controller is for the {self.embodiment} embodiment, env has "
                              f"{task.embodiment_name!r}")
         self._env = env
-        self._plan = (self._coffee_plan(task) if self.task_name == "coffee"
-                      else self._cup_retrieval_plan(task))
+        self._plan = {"coffee": self._coffee_plan, "cup_retrieval": self._cup_retrieval_plan,
+                      "reach": self._reach_plan}[self.task_name](task)
         self._offsets = [self.rng.uniform(-1, 1, 3) * self.jitter * wp.jitter
                          for wp in self._plan]
         self._speed = self.rng.uniform(0.85, 1.0)

@@ -1,4 +1,5 @@
-"""Composer tasks ``coffee`` (3 stages) and ``cup_retrieval`` (5 stages).
+"""Composer tasks ``coffee`` (3 stages), ``cup_retrieval`` (5 stages) and ``reach`` (2 stages,
+no grasp: the learning test's smaller task).
 
 Each task builds the arena, one embodiment (robot *or* human; never both in view) and its
 props, exposes a 64x64 ``pixels`` camera observable rendered once per control step, takes
@@ -27,8 +28,9 @@ from avid_rl.sim.tasks.base import (
 )
 from avid_rl.sim.tasks.coffee import CoffeeTask
 from avid_rl.sim.tasks.cup_retrieval import CupRetrievalTask
+from avid_rl.sim.tasks.reach import ReachTask
 
-TASKS = {"coffee": CoffeeTask, "cup_retrieval": CupRetrievalTask}
+TASKS = {"coffee": CoffeeTask, "cup_retrieval": CupRetrievalTask, "reach": ReachTask}
 TASK_NAMES = tuple(TASKS)
 
 
@@ -67,5 +69,5 @@ def make_composer_env(task: str = "coffee", embodiment: str = "robot",
 
 __all__ = ["CABINET_POS", "DEFAULT_WORKSPACE_HIGH", "DEFAULT_WORKSPACE_LOW", "EMBODIMENTS",
            "LIFT_HEIGHT", "MACHINE_POS", "TASKS", "TASK_NAMES", "TOPPLED_COS", "UPRIGHT_COS",
-           "AvidTask", "CoffeeTask", "CupRetrievalTask", "make_composer_env", "make_task",
-           "settings_for"]
+           "AvidTask", "CoffeeTask", "CupRetrievalTask", "ReachTask", "make_composer_env",
+           "make_task", "settings_for"]

@@ -60,7 +60,6 @@ class CoffeeTask(AvidTask):
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
-        ee = self.embodiment.ee_pos(physics)
         slot = self.machine.slot_pos(physics)
         picked = self.embodiment.holding_cup(physics) and cup[2] >= LIFT_HEIGHT
         in_slot = (np.linalg.norm(cup[:2] - slot[:2]) <= 0.025
@@ -68,10 +67,13 @@ class CoffeeTask(AvidTask):
         if self.final_stage == "pressed":
             final = self.machine.button_depression(physics) >= self.press_depth
         else:
-            top = self.machine.button_top(physics)
-            final = (np.linalg.norm(ee[:2] - top[:2]) <= 0.04
-                     and -0.02 <= ee[2] - top[2] <= 0.05)
+            final = self._above_button(physics)
         return np.array([picked, in_slot, final], dtype=bool)
+
+    def _above_button(self, physics) -> bool:
+        """The paper's last coffee stage: the gripper within 5 cm above the button."""
+        ee, top = self.embodiment.ee_pos(physics), self.machine.button_top(physics)
+        return bool(np.linalg.norm(ee[:2] - top[:2]) <= 0.04 and -0.02 <= ee[2] - top[2] <= 0.05)
 
     def privileged_spec(self) -> dict[str, tuple[int, ...]]:
         return {"ee_pos": (3,), "grip": (1,), "cup_pos": (3,), "cup_quat": (4,),

@@ -1,0 +1,16 @@
+# The coffee scene with two stages that need no grasp: hover over the cup, then go above
+# the button (avid_rl.sim.tasks.ReachTask). The learning test's smaller lab task.
+name: reach
+num_stages: 2
+sim: {}
+demo_steps: 60
+# Budgets sized like coffee's per stage (the paper has no such task)
+budget:
+  human_demos: 20
+  human_random_images: 500
+  human_random_episodes: 16
+  pretraining_images: 8600
+  robot_random_episodes: 261
+  setting_changes: 6
+  online_images: 2000
+  key_presses: 90
