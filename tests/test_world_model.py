@@ -48,8 +48,9 @@ def squares():
     return moving_square_dataset(num_episodes=6, length=12, image_size=32, seed=0)
 
 
-def test_api_shapes_and_bad_input() -> None:
-    m = WorldModel(**SMALL)
+@pytest.mark.parametrize("encoder", ["conv", "spatial_softmax"])
+def test_api_shapes_and_bad_input(encoder: str) -> None:
+    m = WorldModel(**SMALL, encoder=encoder)
     px = torch.randint(0, 255, (2, 3, 32, 32, 3), dtype=torch.uint8)
     mean, std = m.encode(px)
     assert mean.shape == std.shape == (2, 3, 8) and (std > 0).all()
@@ -63,6 +64,18 @@ def test_api_shapes_and_bad_input() -> None:
         m.encode(torch.zeros(2, 32, 32, 3))
     with pytest.raises(ValueError, match="image_size"):
         WorldModel(image_size=48)
+    with pytest.raises(ValueError, match="unknown encoder 'vit'"):
+        WorldModel(encoder="vit")
+
+
+def test_spatial_softmax_encoder_round_trips_through_a_checkpoint(squares, tmp_path: Path
+                                                                   ) -> None:
+    m = WorldModel(**SMALL, encoder="spatial_softmax", keypoints=4)
+    train_world_model(m, squares, {**TRAIN, "steps": 3}, tmp_path)
+    back = load_world_model(tmp_path / "world_model.pt").eval()
+    assert back.config["encoder"] == "spatial_softmax" and back.config["keypoints"] == 4
+    px = squares.frames["pixels"][:4]
+    assert torch.equal(back.encode(px)[0], m.eval().encode(px)[0])
 
 
 def test_gaussian_kl_matches_torch_distributions() -> None:

@@ -73,6 +73,49 @@ class ConvEncoder(nn.Module):
         return loc.reshape(*batch, -1), _scale(raw, self.min_std).reshape(*batch, -1)
 
 
+class SpatialSoftmaxEncoder(nn.Module):
+    """q(s_t | o_t) from feature points: convs to a 16×16 map, a spatial softmax per channel.
+
+    Each channel's softmax over the map gives an expected image position (x, y), as in
+    deep spatial autoencoders (Finn et al. 2016): where small things are (the finger
+    sleeves, the cup) survives as coordinates instead of being averaged into a 4×4 grid.
+    The 2 × ``keypoints`` coordinates go through an MLP head to (mean, std).
+    """
+
+    def __init__(self, latent_dim: int, image_size: int, channels: int, min_std: float,
+                 keypoints: int = 32) -> None:
+        super().__init__()
+        n_down = max(1, _num_down(image_size) - 2)  # 64 -> 16 (stride-2 convs)
+        layers: list[nn.Module] = []
+        c_in = 3
+        for i in range(n_down):
+            c_out = channels * 2 ** min(i, 3)
+            layers += [nn.Conv2d(c_in, c_out, 4, 2, 1), nn.SiLU(),
+                       nn.Conv2d(c_out, c_out, 3, 1, 1), nn.SiLU()]
+            c_in = c_out
+        layers.append(nn.Conv2d(c_in, keypoints, 1))
+        self.conv = nn.Sequential(*layers)
+        side = image_size // 2 ** n_down
+        grid = torch.linspace(-1.0, 1.0, side)
+        self.register_buffer("grid_x", grid.repeat(side), persistent=False)
+        self.register_buffer("grid_y", grid.repeat_interleave(side), persistent=False)
+        self.temperature = nn.Parameter(torch.zeros(()))  # log of the softmax's inverse temp.
+        self.head = _mlp(2 * keypoints, [256], 2 * latent_dim, "silu")
+        self.min_std = min_std
+
+    def forward(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = pixels_to_float(pixels)
+        batch = x.shape[:-3]
+        h = self.conv(x.reshape(-1, *x.shape[-3:]) - 0.5).flatten(2)  # [N, K, side²]
+        attn = torch.softmax(h * self.temperature.exp(), dim=-1)
+        points = torch.cat([attn @ self.grid_x, attn @ self.grid_y], dim=-1)  # [N, 2K]
+        loc, raw = self.head(points).chunk(2, dim=-1)
+        return loc.reshape(*batch, -1), _scale(raw, self.min_std).reshape(*batch, -1)
+
+
+ENCODERS = ("conv", "spatial_softmax")
+
+
 class ConvDecoder(nn.Module):
     """p(o_t | s_t): linear to 4×4 features, transposed convs up to the image size."""
 
@@ -160,18 +203,24 @@ class WorldModel(nn.Module):
     def __init__(self, latent_dim: int = 32, action_dim: int = 4, image_size: int = 64,
                  channels: int = 32, dynamics_hidden: Sequence[int] = (256, 256),
                  min_std: float = 1e-3, residual_dynamics: bool = True,
-                 dynamics_activation: str = "relu") -> None:
+                 dynamics_activation: str = "relu", encoder: str = "conv",
+                 keypoints: int = 32) -> None:
         super().__init__()
         if latent_dim < 1 or action_dim < 1:
             raise ValueError("latent_dim and action_dim must be >= 1, "
                              f"got {latent_dim}, {action_dim}")
+        if encoder not in ENCODERS:
+            raise ValueError(f"unknown encoder {encoder!r}; valid encoders: {', '.join(ENCODERS)}")
         self.config: dict[str, Any] = dict(
             latent_dim=int(latent_dim), action_dim=int(action_dim), image_size=int(image_size),
             channels=int(channels), dynamics_hidden=[int(h) for h in dynamics_hidden],
             min_std=float(min_std), residual_dynamics=bool(residual_dynamics),
-            dynamics_activation=str(dynamics_activation))
+            dynamics_activation=str(dynamics_activation), encoder=str(encoder),
+            keypoints=int(keypoints))
         self.latent_dim, self.action_dim, self.image_size = latent_dim, action_dim, image_size
-        self.encoder_net = ConvEncoder(latent_dim, image_size, channels, min_std)
+        self.encoder_net = (
+            ConvEncoder(latent_dim, image_size, channels, min_std) if encoder == "conv"
+            else SpatialSoftmaxEncoder(latent_dim, image_size, channels, min_std, keypoints))
         self.decoder_net = ConvDecoder(latent_dim, image_size, channels)
         self.dynamics_net = GaussianDynamics(latent_dim, action_dim, list(dynamics_hidden),
                                              min_std, residual_dynamics, dynamics_activation)

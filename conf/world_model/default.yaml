@@ -6,6 +6,8 @@ build:
   action_dim: 4
   image_size: ${env.image_size}
   channels: 32                 # conv width of the first layer (doubles per layer, up to 8x)
+  encoder: conv                # conv (4×4 grid, linear head) | spatial_softmax (feature points)
+  keypoints: 32                # spatial_softmax only: feature points (x, y each)
   dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
   dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
   residual_dynamics: true      # mu(s, a) = s + f(s, a)
