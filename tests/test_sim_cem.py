@@ -119,7 +119,7 @@ def test_reach_predicates_mirror_the_task_along_a_scripted_demo(cfg) -> None:
     controller = ScriptedController("reach", "robot", rng=0, noise=0.0)
     controller.reset(composer_env)
     seen = np.zeros(2, dtype=bool)
-    for _ in range(40):
+    for _ in range(45):
         composer_env.step(controller.act())
         preds = composer_env.task.stage_predicates(env.physics)
         np.testing.assert_array_equal(quantity_predicates("reach", sim_quantities(env))[0], preds)

@@ -35,7 +35,7 @@ from avid_rl.planners.base import check_cem_sizes
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
-from avid_rl.sim.tasks.reach import OVER_CUP_HEIGHT, OVER_CUP_RADIUS
+from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT, AT_CUP_RADIUS
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
@@ -203,10 +203,11 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         return (up >= UPRIGHT_COS) & (cup[..., 2] >= z - 0.006) & (cup[..., 2] <= z + 0.015)
 
     if task_name == "reach":
-        lo, hi = OVER_CUP_HEIGHT
+        lo, hi = AT_CUP_HEIGHT
         rel_z = ee[..., 2] - cup[..., 2]
-        over = (_xy(ee, cup) <= OVER_CUP_RADIUS) & (rel_z >= lo) & (rel_z <= hi)
-        return np.stack([over, _above_button(ee, q["button_top"])], axis=-1)
+        at_cup = ((_xy(ee, cup) <= AT_CUP_RADIUS) & (rel_z >= lo) & (rel_z <= hi)
+                  & (up >= UPRIGHT_COS))
+        return np.stack([at_cup, _above_button(ee, q["button_top"])], axis=-1)
     if task_name == "coffee":
         slot, top = q["slot_pos"], q["button_top"]
         picked = held & (cup[..., 2] >= LIFT_HEIGHT)
@@ -310,10 +311,9 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
         return r
     bonus = preds[..., stage - 1].astype(np.float64)
     if task_name == "reach":
-        if stage == 1:
-            target = cup.copy()
-            target[..., 2] += sum(OVER_CUP_HEIGHT) / 2
-            return -np.linalg.norm(ee - target, axis=-1) - 0.2 * grip_cmd + bonus
+        if stage == 1:  # _pick's approach, without the grasp and the lift
+            reach = _reach(ee, q["cup_grasp"], cup[..., 2] + CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
+            return -reach - 0.2 * grip_cmd - 0.5 * (1.0 - up) + bonus
         target = q["button_top"].copy()
         target[..., 2] += 0.015
         clear = 2.0 * np.maximum(0.0, q["button_top"][..., 2] + 0.04 - ee[..., 2]) * (

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from avid_rl.sim.tasks import TASK_NAMES, _check_choice
-from avid_rl.sim.tasks.reach import OVER_CUP_HEIGHT
 
 CUP_GRASP_HEIGHT = 0.052  # grasp point above the cup bottom (the cup's grasp site)
 CARRY_Z = 0.15  # tool centre point height when carrying the cup to the machine
@@ -96,14 +95,18 @@ class ScriptedController:
         ]
 
     def _reach_plan(self, task) -> list[Waypoint]:
-        hover = sum(OVER_CUP_HEIGHT) / 2
+        def cup(c):
+            return c.state["cup_pos"]
 
         def button(c):
             return c.state["button_top"]
 
         return [
-            Waypoint(lambda c: [*c.state["cup_pos"][:2], c.state["cup_pos"][2] + hover], OPEN,
-                     tol=0.012, jitter=0.3, dwell=2, label="over cup"),
+            Waypoint(lambda c: [*cup(c)[:2], cup(c)[2] + CUP_GRASP_HEIGHT + 0.07], OPEN,
+                     tol=0.02, label="above cup"),
+            Waypoint(lambda c: [*cup(c)[:2], cup(c)[2] + CUP_GRASP_HEIGHT], OPEN, tol=0.008,
+                     jitter=0.3, dwell=2, label="at cup"),
+            Waypoint(lambda c: [*c.ee()[:2], CARRY_Z], OPEN, tol=0.03, jitter=0.0, label="up"),
             Waypoint(lambda c: [*button(c)[:2], button(c)[2] + 0.06], OPEN, tol=0.012,
                      jitter=0.3, label="over button"),
             Waypoint(lambda c: [*button(c)[:2], button(c)[2] + 0.03], OPEN, tol=0.008,

@@ -1,4 +1,4 @@
-"""``reach`` (2 stages, no grasp): hover over the cup, then go above the machine's button.
+"""``reach`` (2 stages, no grasp): fingers around the cup, then above the machine's button.
 
 The coffee scene with stages that need no grip: the smaller lab task of the learning test
 (``tests/test_learning.py``). It asks whether AVID's whole loop (instruction images, latent
@@ -11,25 +11,28 @@ from __future__ import annotations
 
 import numpy as np
 
+from avid_rl.sim.tasks.base import UPRIGHT_COS
 from avid_rl.sim.tasks.coffee import CoffeeTask
 
-OVER_CUP_RADIUS = 0.025  # tcp this close (xy, m) to the cup's axis ...
-OVER_CUP_HEIGHT = (0.10, 0.15)  # ... and this high (m) above its bottom: the fingertips at or
-#                                 above the 8 cm cup's rim
+AT_CUP_RADIUS = 0.02  # tcp this close (xy, m) to the upright cup's axis: 2 cm slack per finger
+AT_CUP_HEIGHT = (0.03, 0.08)  # ... and this high (m) above its bottom (the 8 cm cup), i.e.
+#                               the open fingers around it: coffee's grasp pose, no grasp
 
 
 class ReachTask(CoffeeTask):
-    """Hover over the cup, then go above the machine's button (coffee's last stage)."""
+    """The fingers around the upright cup (coffee's grasp pose, without the grasp), then
+    above the machine's button (coffee's last stage)."""
 
     NAME = "reach"
     SETTINGS = ("default", "cup_near_machine")
-    STAGE_NAMES = ("over_cup", "above_button")
+    STAGE_NAMES = ("at_cup", "above_button")
     FINAL_STAGES = ("above_button",)
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
         ee = self.embodiment.ee_pos(physics)
-        lo, hi = OVER_CUP_HEIGHT
-        over = bool(np.linalg.norm(ee[:2] - cup[:2]) <= OVER_CUP_RADIUS
-                    and lo <= ee[2] - cup[2] <= hi)
-        return np.array([over, self._above_button(physics)], dtype=bool)
+        lo, hi = AT_CUP_HEIGHT
+        at_cup = bool(np.linalg.norm(ee[:2] - cup[:2]) <= AT_CUP_RADIUS
+                      and lo <= ee[2] - cup[2] <= hi
+                      and self.cup.axis_up(physics) >= UPRIGHT_COS)
+        return np.array([at_cup, self._above_button(physics)], dtype=bool)
