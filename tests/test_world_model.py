@@ -48,9 +48,10 @@ def squares():
     return moving_square_dataset(num_episodes=6, length=12, image_size=32, seed=0)
 
 
-@pytest.mark.parametrize("encoder", ["conv", "spatial_softmax"])
-def test_api_shapes_and_bad_input(encoder: str) -> None:
-    m = WorldModel(**SMALL, encoder=encoder)
+@pytest.mark.parametrize("encoder", [{"encoder": "conv"}, {"encoder": "spatial_softmax"},
+                                     {"encoder": "conv", "coord_channels": True}])
+def test_api_shapes_and_bad_input(encoder: dict) -> None:
+    m = WorldModel(**SMALL, **encoder)
     px = torch.randint(0, 255, (2, 3, 32, 32, 3), dtype=torch.uint8)
     mean, std = m.encode(px)
     assert mean.shape == std.shape == (2, 3, 8) and (std > 0).all()
@@ -101,6 +102,20 @@ def test_loss_module_keys_and_options(squares) -> None:
         WorldModelLoss(m, kl_balance=2.0)
     with pytest.raises(ValueError, match="B, T"):
         loss(seqs[0])
+
+
+def test_inverse_dynamics_term_trains_the_encoder_through_the_inverse_head(squares) -> None:
+    m = WorldModel(**SMALL, inverse_head=True)
+    seqs = sample_sequences(squares.sequence_buffer(5, 20), 4, 5)
+    out = WorldModelLoss(m, inverse_dynamics=10.0)(seqs)
+    assert "loss_inverse_dynamics" in out.keys()
+    out["loss_inverse_dynamics"].backward()
+    assert m.inverse_net[0].weight.grad is not None
+    assert m.encoder_net.head.weight.grad.abs().sum() > 0  # the latent is asked to keep a_t
+    assert m.decoder_net.fc.weight.grad is None  # only the encoder and the head
+    assert "loss_inverse_dynamics" not in WorldModelLoss(m)(seqs).keys()  # off by default
+    with pytest.raises(ValueError, match="world_model.build.inverse_head=true"):
+        WorldModelLoss(WorldModel(**SMALL), inverse_dynamics=1.0)
 
 
 def test_elbo_increases_and_artefacts_are_written(squares, tmp_path: Path) -> None:

@@ -13,6 +13,11 @@ mean over the whole sequence against the encoder means (targets and start detach
 trains only the dynamics, and divided by the latent variance, so it is scale-free). That is
 exactly what the planner rolls out; the ELBO trains the dynamics only one step at a time,
 from sampled latents, with a learned prior std that makes mean errors cheap.
+``inverse_dynamics`` (off by default) weighs the squared error of the model's inverse head
+predicting ``a_t`` from the sampled ``(s_t, s_{t+1})``, in nats per frame per unit of mean
+squared action error. Its gradient reaches the encoder, so the latent keeps what the
+robot's own actions change even where the change is a few pixels (the grip); it uses only
+the robot's actions, never the simulator's state.
 
 All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
 """
@@ -55,8 +60,14 @@ class WorldModelLoss(LossModule):
 
     def __init__(self, model: WorldModel, obs_std: float = 0.1, free_nats: float = 0.0,
                  kl_balance: float | None = None, kl_scale: float = 1.0,
-                 overshoot: float = 0.0) -> None:
+                 overshoot: float = 0.0, inverse_dynamics: float = 0.0) -> None:
         super().__init__()
+        if inverse_dynamics < 0:
+            raise ValueError(f"inverse_dynamics must be >= 0, got {inverse_dynamics}")
+        if inverse_dynamics > 0 and model.inverse_net is None:
+            raise ValueError("world_model.train.inverse_dynamics > 0 needs the model's inverse "
+                             "head: set world_model.build.inverse_head=true")
+        self.inverse_dynamics = float(inverse_dynamics)
         if overshoot < 0:
             raise ValueError(f"overshoot must be >= 0, got {overshoot}")
         self.overshoot = float(overshoot)
@@ -123,6 +134,9 @@ class WorldModelLoss(LossModule):
             err = (torch.stack(preds, 1) - means[:, 1:]).pow(2).mean()
             out["loss_overshoot"] = self.overshoot * err / means.var((0, 1)).mean().clamp_min(
                 1e-8)
+        if self.inverse_dynamics > 0:
+            pred = self.model.inverse_net(torch.cat([latent[:, :-1], latent[:, 1:]], -1))
+            out["loss_inverse_dynamics"] = self.inverse_dynamics * (pred - action).pow(2).mean()
         return TensorDict({
             **out,
             "loss_reconstruction": loss_rec,

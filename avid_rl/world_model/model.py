@@ -50,13 +50,23 @@ def _scale(raw: torch.Tensor, min_std: float) -> torch.Tensor:
 
 
 class ConvEncoder(nn.Module):
-    """q(s_t | o_t): stride-2 convs down to 4×4, then a linear head to (mean, std)."""
+    """q(s_t | o_t): stride-2 convs down to 4×4, then a linear head to (mean, std).
 
-    def __init__(self, latent_dim: int, image_size: int, channels: int, min_std: float) -> None:
+    ``coord_channels`` appends two input channels holding each pixel's x and y in [-1, 1]
+    (CoordConv, Liu et al. 2018): convolutions are translation-equivariant, so without them
+    where something is must be recovered from the 4×4 grid and the linear head alone.
+    """
+
+    def __init__(self, latent_dim: int, image_size: int, channels: int, min_std: float,
+                 coord_channels: bool = False) -> None:
         super().__init__()
         n_down = _num_down(image_size)
         layers: list[nn.Module] = []
-        c_in = 3
+        c_in = 5 if coord_channels else 3
+        grid = torch.linspace(-1.0, 1.0, image_size)
+        self.register_buffer(
+            "coords", torch.stack(torch.meshgrid(grid, grid, indexing="xy")) if coord_channels
+            else None, persistent=False)
         for i in range(n_down):
             c_out = channels * 2 ** min(i, 3)
             layers += [nn.Conv2d(c_in, c_out, 4, 2, 1), nn.SiLU()]
@@ -68,7 +78,10 @@ class ConvEncoder(nn.Module):
     def forward(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = pixels_to_float(pixels)
         batch = x.shape[:-3]
-        h = self.conv(x.reshape(-1, *x.shape[-3:]) - 0.5).flatten(1)
+        x = x.reshape(-1, *x.shape[-3:]) - 0.5
+        if self.coords is not None:
+            x = torch.cat([x, self.coords.expand(len(x), -1, -1, -1)], dim=1)
+        h = self.conv(x).flatten(1)
         loc, raw = self.head(h).chunk(2, dim=-1)
         return loc.reshape(*batch, -1), _scale(raw, self.min_std).reshape(*batch, -1)
 
@@ -204,7 +217,8 @@ class WorldModel(nn.Module):
                  channels: int = 32, dynamics_hidden: Sequence[int] = (256, 256),
                  min_std: float = 1e-3, residual_dynamics: bool = True,
                  dynamics_activation: str = "relu", encoder: str = "conv",
-                 keypoints: int = 32) -> None:
+                 keypoints: int = 32, coord_channels: bool = False,
+                 inverse_head: bool = False) -> None:
         super().__init__()
         if latent_dim < 1 or action_dim < 1:
             raise ValueError("latent_dim and action_dim must be >= 1, "
@@ -216,12 +230,18 @@ class WorldModel(nn.Module):
             channels=int(channels), dynamics_hidden=[int(h) for h in dynamics_hidden],
             min_std=float(min_std), residual_dynamics=bool(residual_dynamics),
             dynamics_activation=str(dynamics_activation), encoder=str(encoder),
-            keypoints=int(keypoints))
+            keypoints=int(keypoints), coord_channels=bool(coord_channels),
+            inverse_head=bool(inverse_head))
         self.latent_dim, self.action_dim, self.image_size = latent_dim, action_dim, image_size
         self.encoder_net = (
-            ConvEncoder(latent_dim, image_size, channels, min_std) if encoder == "conv"
+            ConvEncoder(latent_dim, image_size, channels, min_std, coord_channels)
+            if encoder == "conv"
             else SpatialSoftmaxEncoder(latent_dim, image_size, channels, min_std, keypoints))
         self.decoder_net = ConvDecoder(latent_dim, image_size, channels)
+        # a_t from (s_t, s_{t+1}): trained only through the loss's ``inverse_dynamics`` term,
+        # which asks the latent to keep what the robot's own actions change (e.g. the grip)
+        self.inverse_net = (_mlp(2 * latent_dim, list(dynamics_hidden), action_dim,
+                                 dynamics_activation) if inverse_head else None)
         self.dynamics_net = GaussianDynamics(latent_dim, action_dim, list(dynamics_hidden),
                                              min_std, residual_dynamics, dynamics_activation)
         self.encoder = TensorDictModule(self.encoder_net, in_keys=[keys.PIXELS],

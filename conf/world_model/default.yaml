@@ -8,6 +8,8 @@ build:
   channels: 32                 # conv width of the first layer (doubles per layer, up to 8x)
   encoder: conv                # conv (4×4 grid, linear head) | spatial_softmax (feature points)
   keypoints: 32                # spatial_softmax only: feature points (x, y each)
+  coord_channels: false        # conv only: x, y coordinate input channels (CoordConv)
+  inverse_head: false          # an a_t <- (s_t, s_{t+1}) head, for train.inverse_dynamics
   dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
   dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
   residual_dynamics: true      # mu(s, a) = s + f(s, a)
@@ -25,6 +27,8 @@ train:
   kl_scale: 1.0
   overshoot: 0.0               # weight of the open-loop mean-dynamics error (0 = the paper's
                                # ELBO; measured: benchmarks/bench_square_lab.py, docs/diagnose.md)
+  inverse_dynamics: 0.0        # weight of the inverse head's action error (0 = the paper's
+                               # ELBO; > 0 needs build.inverse_head=true)
   log_every: 10
   checkpoint_every: 200
   image_every: 500
