@@ -24,6 +24,8 @@ Usage (figures in docs/diagnose.md):
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py            # quick, coffee
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --goal 2 --setting cup_in_gripper
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py -- world_model.train.steps=5000
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --pixel-probe-steps 1500 \
+        --skip landscape mpc
 """
 
 from __future__ import annotations
@@ -69,6 +71,29 @@ def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0)
     return [round(1.0 - float(r), 3) for r in res]
 
 
+def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int,
+                   seed: int = 0) -> list[float]:
+    """Held-out R^2 of the world model's conv encoder trained *supervised* on pixels -> y:
+    what this architecture can read from the frames when asked, the ceiling for the latent."""
+    from avid_rl.world_model.model import ConvEncoder
+
+    g = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    ym, ys = y_train.mean(0), y_train.std(0) + 1e-6
+    net = ConvEncoder(y_train.shape[1], px_train.shape[1], channels, 1e-3)
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for _ in range(steps):
+        i = torch.randint(0, len(px_train), (64,), generator=g)
+        loss = ((net(px_train[i])[0] - (y_train[i] - ym) / ys) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = torch.cat([net(p)[0] for p in px_held.split(256)]) * ys + ym
+    res = ((pred - y_held) ** 2).sum(0) / ((y_held - y_held.mean(0)) ** 2).sum(0).clamp_min(1e-12)
+    return [round(1.0 - float(r), 3) for r in res]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--k", type=int, default=8, help="landscape: steps each action is held")
@@ -78,6 +103,8 @@ def main() -> None:
     parser.add_argument("--setting", default="default")
     parser.add_argument("--trace", action="store_true")
     parser.add_argument("--skip", nargs="*", default=[], choices=["probe", "landscape", "mpc"])
+    parser.add_argument("--pixel-probe-steps", type=int, default=0,
+                        help="also train the encoder supervised on pixels for this many steps")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
     args = parser.parse_args()
 
@@ -116,15 +143,28 @@ def main() -> None:
 
     if "probe" not in args.skip:
         z_tr, z_he = enc(train.get(keys.PIXELS)), enc(held.get(keys.PIXELS))
-        probe = {}
+        probe, targets = {}, {}
         for name in ("ee_pos", "cup_pos", "grip", "cup_grasped"):
             y_tr = train.get((keys.STATE, name)).float().reshape(len(train), -1)
             y_he = held.get((keys.STATE, name)).float().reshape(len(held), -1)
             if name == "cup_pos":  # the cup's height barely varies: xy only
                 y_tr, y_he = y_tr[:, :2], y_he[:, :2]
             probe[name] = probe_r2(z_tr, y_tr, z_he, y_he)
+            targets[name] = (y_tr, y_he)
         out["probe_r2"] = probe
         print("probe (held-out R^2 of an MLP from the latent):", probe, flush=True)
+        if args.pixel_probe_steps > 0:
+            names = list(targets)
+            widths = [targets[n][0].shape[1] for n in names]
+            y_tr = torch.cat([targets[n][0] for n in names], 1)
+            y_he = torch.cat([targets[n][1] for n in names], 1)
+            r2 = pixel_probe_r2(train.get(keys.PIXELS), y_tr, held.get(keys.PIXELS), y_he,
+                                args.pixel_probe_steps, int(cfg.world_model.build.channels))
+            cuts = np.cumsum([0, *widths])
+            out["pixel_probe_r2"] = {n: r2[a:b] for n, a, b in zip(names, cuts[:-1], cuts[1:],
+                                                                  strict=True)}
+            print(f"supervised conv encoder on pixels ({args.pixel_probe_steps} steps), held-out "
+                  f"R^2:", out["pixel_probe_r2"], flush=True)
 
     env = SimRobot(make_env(cfg, "robot", setting=args.setting, seed=int(cfg.seed) + 1))
     if "landscape" not in args.skip:

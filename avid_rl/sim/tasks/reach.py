@@ -1,10 +1,11 @@
 """``reach`` (2 stages, no grasp): fingers around the cup, then above the machine's button.
 
-The coffee scene with stages that need no grip: the smaller lab task of the learning test
-(``tests/test_learning.py``). It asks whether AVID's whole loop (instruction images, latent
-classifiers, latent MPC, Algorithm 1) learns when each stage's goal is where the gripper
-is, which the latent records (tcp R^2 ~0.9, ``benchmarks/bench_latent_probe.py``), apart
-from what coffee's first stage adds: a grasp, which it does not record.
+The coffee scene with stages that need no grip, for the ladder and for a learning test on
+a smaller lab task. It asks whether AVID's whole loop (instruction images, latent
+classifiers, latent MPC, Algorithm 1) learns when the goal is where the gripper is, which
+the latent records roughly (tcp R^2 ~0.9, ``benchmarks/bench_latent_probe.py``). It leaves
+out what coffee's first stage adds, a grasp, which the latent does not record. Measured in
+docs/diagnose.md.
 """
 
 from __future__ import annotations
