@@ -35,7 +35,7 @@ def test_env_builds_and_observes(task, embodiment):
     assert spec.shape == (4,) and np.all(spec.minimum == -1) and np.all(spec.maximum == 1)
     preds = env.task.stage_predicates(env.physics)
     assert preds.dtype == np.bool_ and preds.shape == (env.task.num_stages,)
-    assert env.task.num_stages == {"coffee": 3, "cup_retrieval": 5}[task]
+    assert env.task.num_stages == {"coffee": 3, "cup_retrieval": 5, "reach": 2}[task]
     state = env.task.privileged_state(env.physics)
     assert {k: v.shape for k, v in state.items()} == env.task.privileged_spec()
     assert all(v.dtype == np.float32 for v in state.values())
@@ -180,7 +180,7 @@ def test_pixels_rendered_once_per_control_step():
 # old shared camera gave 3.6-4.2 px. 8 px does not fit with the props where they are: the
 # tightest framing that keeps every predicate object in view gives about 5.4 / 6.2 px
 # (docs/sim.md "Camera framing").
-MIN_CUP_PX = {"coffee": 5.2, "cup_retrieval": 6.0}
+MIN_CUP_PX = {"coffee": 5.2, "cup_retrieval": 6.0, "reach": 5.2}  # reach: coffee's scene
 
 
 
