@@ -280,6 +280,15 @@ def _place(q: dict[str, np.ndarray], target: np.ndarray, carry_z: np.ndarray,
             - 0.5 * (1.0 - up) + 0.3 * keep)
 
 
+def _above_button_shaping(q: dict[str, np.ndarray]) -> np.ndarray:
+    """Go 1.5 cm above the button's top, staying above it until over it, gripper open."""
+    ee, top = q["ee_pos"], q["button_top"]
+    target = top.copy()
+    target[..., 2] += 0.015
+    clear = 2.0 * np.maximum(0.0, top[..., 2] + 0.04 - ee[..., 2]) * (_xy(ee, top) > 0.04)
+    return -np.linalg.norm(ee - target, axis=-1) - clear - 0.2 * q["grip_cmd"]
+
+
 def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int, *,
                   final_stage: str = "above_button", press_depth: float = 0.008,
                   drawer_open_distance: float = 0.12) -> np.ndarray:
@@ -314,11 +323,7 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
         if stage == 1:  # _pick's approach, without the grasp and the lift
             reach = _reach(ee, q["cup_grasp"], cup[..., 2] + CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
             return -reach - 0.2 * grip_cmd - 0.5 * (1.0 - up) + bonus
-        target = q["button_top"].copy()
-        target[..., 2] += 0.015
-        clear = 2.0 * np.maximum(0.0, q["button_top"][..., 2] + 0.04 - ee[..., 2]) * (
-            _xy(ee, target) > 0.04)
-        return -np.linalg.norm(ee - target, axis=-1) - clear - 0.2 * grip_cmd + bonus
+        return _above_button_shaping(q) + bonus
     if task_name == "coffee":
         if stage == 1:
             return _pick(q, np.zeros_like(cup[..., 2])) + bonus
@@ -327,18 +332,15 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
             return _place(q, slot, slot[..., 2] + 0.03, 0.02) + bonus
         top = q["button_top"]
         in_slot = preds[..., 1]
-        far = _xy(ee, top) > 0.04
-        clear = 2.0 * np.maximum(0.0, top[..., 2] + 0.04 - ee[..., 2]) * far
         if final_stage == "pressed":
+            clear = 2.0 * np.maximum(0.0, top[..., 2] + 0.04 - ee[..., 2]) * (_xy(ee, top) > 0.04)
             # closed fingertips push the cap down by press_depth
             target = top.copy()
             target[..., 2] += PAD_BELOW_TCP - press_depth - 0.004
             r = (-_xy(ee, top) - np.abs(ee[..., 2] - target[..., 2]) - clear + 0.2 * grip_cmd
                  + 5.0 * q["button_depth"])
         else:
-            target = top.copy()
-            target[..., 2] += 0.015
-            r = -np.linalg.norm(ee - target, axis=-1) - clear - 0.2 * grip_cmd
+            r = _above_button_shaping(q)
         return r + 0.5 * in_slot - 0.5 * q["cup_held"] + bonus
     handle, top = q["handle_pos"], q["cabinet_top"]
     grasped = q["handle_held"]

@@ -1,5 +1,5 @@
 """Composer tasks ``coffee`` (3 stages), ``cup_retrieval`` (5 stages) and ``reach`` (2 stages,
-no grasp: the learning test's smaller task).
+no grasp: coffee's scene without the grasp, for the ladder).
 
 Each task builds the arena, one embodiment (robot *or* human; never both in view) and its
 props, exposes a 64x64 ``pixels`` camera observable rendered once per control step, takes
