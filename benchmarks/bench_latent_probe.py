@@ -49,8 +49,8 @@ def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
     return float(torch.corrcoef(torch.stack([ra, rb]))[0, 1])
 
 
-def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0) -> list[float]:
-    """Held-out R^2 of an MLP probe latent -> y (per output column)."""
+def fit_probe(z_train, y_train, steps: int = 2000, seed: int = 0):
+    """An MLP probe latent -> y (inputs and targets standardised), as a callable."""
     g = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     zm, zs = z_train.mean(0), z_train.std(0) + 1e-6
@@ -65,8 +65,15 @@ def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0)
         opt.zero_grad()
         loss.backward()
         opt.step()
+    net.requires_grad_(False)
+    return lambda z: net((z - zm) / zs) * ys + ym
+
+
+def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0) -> list[float]:
+    """Held-out R^2 of an MLP probe latent -> y (per output column)."""
+    probe = fit_probe(z_train, y_train, steps, seed)
     with torch.no_grad():
-        pred = net((z_held - zm) / zs) * ys + ym
+        pred = probe(z_held)
     res = ((pred - y_held) ** 2).sum(0) / ((y_held - y_held.mean(0)) ** 2).sum(0).clamp_min(1e-12)
     return [round(1.0 - float(r), 3) for r in res]
 
@@ -102,7 +109,8 @@ def main() -> None:
     parser.add_argument("--goal", type=int, default=1)
     parser.add_argument("--setting", default="default")
     parser.add_argument("--trace", action="store_true")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["probe", "landscape", "mpc"])
+    parser.add_argument("--skip", nargs="*", default=[],
+                        choices=["probe", "landscape", "mpc", "steer"])
     parser.add_argument("--pixel-probe-steps", type=int, default=0,
                         help="also train the encoder supervised on pixels for this many steps")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
@@ -232,6 +240,45 @@ def main() -> None:
               f"{args.steps} steps): reached {out['mpc']['reached']}, median closest "
               f"tcp-cup {out['mpc']['median_closest_tcp_cup_m']:.3f} m, cup held in "
               f"{out['mpc']['cup_held']}", flush=True)
+    if "steer" not in args.skip:
+        # Can the model be steered at all? Plan on the densest reward the latent can give,
+        # -|probe(z) - target| with the tcp probe, towards a point 5.5 cm above the cup's
+        # bottom (reach's stage-1 pose); the random planner is the floor.
+        tcp_probe = fit_probe(enc(train.get(keys.PIXELS)),
+                              train.get((keys.STATE, "ee_pos")).float())
+        planner = build_planner(cfg, wm)
+        steer = {}
+        for who in ("latent_cem", "random"):
+            runs = []
+            for i in range(args.starts):
+                px, st = env.reset(seed=TUNING_SEED + i)
+                target = st["cup_pos"].float() + torch.tensor([0.0, 0.0, 0.055])
+                planner.reset()
+
+                def reward(latents: torch.Tensor, target=target) -> torch.Tensor:
+                    return -(tcp_probe(latents) - target).norm(dim=-1)
+
+                dists = []
+                for _ in range(args.steps):
+                    if who == "random":
+                        a = torch.rand(4) * 2 - 1
+                    else:
+                        with torch.no_grad():
+                            z = model.encode(torch.as_tensor(px)[None])
+                            a = torch.as_tensor(planner.plan(z, reward)).reshape(-1)
+                    px, st = env.step(a.clamp(-1, 1))
+                    dists.append(float((st["ee_pos"] - target).norm()))
+                runs.append({"closest_m": round(min(dists), 3), "final_m": round(dists[-1], 3)})
+            steer[who] = {"median_closest_m": float(np.median([r["closest_m"] for r in runs])),
+                          "median_final_m": float(np.median([r["final_m"] for r in runs])),
+                          "within_3cm": sum(r["closest_m"] <= 0.03 for r in runs),
+                          "within_5cm": sum(r["closest_m"] <= 0.05 for r in runs),
+                          "runs": runs}
+            print(f"steer ({who}, {args.starts} starts, {args.steps} steps) to 5.5 cm above the "
+                  f"cup: median closest {steer[who]['median_closest_m']:.3f} m, final "
+                  f"{steer[who]['median_final_m']:.3f} m, within 3 / 5 cm "
+                  f"{steer[who]['within_3cm']} / {steer[who]['within_5cm']}", flush=True)
+        out["steer"] = steer
     out["wall_s"] = round(time.monotonic() - t0, 1)
     dest = Path("outputs/bench/latent_probe.json")
     dest.parent.mkdir(parents=True, exist_ok=True)

@@ -89,6 +89,21 @@ def test_settings_reset_cleanly(task):
             assert env.task.stage_predicates(env.physics)[3 if task == "cup_retrieval" else 0]
 
 
+
+def test_cup_spread_narrows_where_the_cup_starts():
+    """cup_spread scales the range the "default" setting places the cup over, about its
+    centre; 0 puts it at the centre on every seed."""
+    from avid_rl.sim.tasks.coffee import CoffeeTask
+
+    centre = np.array([0.5 * (lo + hi) for lo, hi in CoffeeTask.CUP_RANGE])
+    for spread, task in ((0.0, "coffee"), (0.3, "reach")):
+        env = make_composer_env(task, "robot", cup_spread=spread, random_state=3)
+        for _ in range(3):
+            env.reset()
+            xy = env.task.cup.bottom_pos(env.physics)[:2]
+            width = np.array([hi - lo for lo, hi in CoffeeTask.CUP_RANGE])
+            assert np.all(np.abs(xy - centre) <= 0.5 * spread * width + 0.005), (spread, xy)
+
 def test_unrecoverable_when_cup_topples():
     env = env_for("coffee", "robot")
     env.reset()
@@ -139,6 +154,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"workspace_low": (np.nan, 0, 0)}, "finite"),
     ({"workspace_low": (0, 0)}, "3 numbers"),
     ({"final_stage": "sideways"}, "unknown final_stage"),
+    ({"cup_spread": 1.5}, "cup_spread"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

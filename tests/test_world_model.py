@@ -219,6 +219,35 @@ def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
         c.prob(lat, 3)
 
 
+
+def test_quadratic_head_scores_fall_off_away_from_the_goal() -> None:
+    """head=quadratic: separates like the MLP, and log C only falls along any ray leaving
+    the goal's centre (the planner cannot find a far-away region that scores high)."""
+    g = torch.Generator().manual_seed(0)
+    D = 6
+    centre = torch.zeros(D)
+    centre[0] = 2.0
+    pos = centre + 0.3 * torch.randn(40, D, generator=g)
+    neg = 2.0 * torch.randn(600, D, generator=g)
+    neg = neg[(neg - centre).norm(dim=-1) > 1.5]
+    c = StageClassifiers(num_stages=1, latent_dim=D, head="quadratic", steps=600, lr=1e-2,
+                         seed=0)
+    c.add_positives(1, pos[:10])
+    c.set_background(neg[:-100])
+    c.fit(stages=[1])
+    acc = accuracy(c, 1, pos[10:], neg[-100:])
+    assert acc["balanced_accuracy"] > 0.9, acc
+    head = c.heads[1]
+    goal = head.centre * c.input_scale[1] + c.input_loc[1]  # the centre in latent units
+    rays = torch.randn(16, D, generator=g)
+    scale = torch.tensor([0.5, 1.0, 2.0, 4.0, 8.0])
+    points = goal + scale[:, None, None] * rays[None]
+    lp = c.log_prob(points, 1).detach()  # [5 scales, 16 rays]
+    assert (lp[1:] <= lp[:-1] + 1e-6).all()
+    assert (lp[-1] < -5).all()
+    with pytest.raises(ValueError, match="head"):
+        StageClassifiers(num_stages=1, latent_dim=D, head="rbf")
+
 class PixelEnv(EnvBase):
     """A tiny env emitting uint8 64×64×3 pixels (stands in for AvidEnv)."""
 

@@ -38,8 +38,26 @@ def encode_in_batches(encode: Encoder | None, images: torch.Tensor,
         return torch.cat([encode(part).float() for part in images.split(batch)])
 
 
+class QuadraticHead(nn.Module):
+    """A goal-centred logit ``b - |A (x - c)|^2``: C is highest at a learned centre and falls
+    off in every direction the metric ``A`` weighs, so ``log C`` is a (learned) squared
+    distance to the goal wherever the planner looks, not an MLP's extrapolation that may rise
+    again far from the data. ``fit`` starts ``c`` at the positives' mean."""
+
+    def __init__(self, dim: int, rank: int) -> None:
+        super().__init__()
+        self.centre = nn.Parameter(torch.zeros(dim))
+        self.metric = nn.Parameter(torch.eye(rank, dim) * (1.0 / dim) ** 0.5)
+        self.bias = nn.Parameter(torch.full((1,), 4.0))  # C(centre) = 0.98: above any alpha
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        d = (x - self.centre) @ self.metric.T
+        return (self.bias - (d * d).sum(-1)).unsqueeze(-1)
+
+
 class StageClassifiers(nn.Module):
-    """S+1 binary classifiers (small MLPs; ``hidden=()`` gives logistic heads) on latents.
+    """S+1 binary classifiers (small MLPs; ``hidden=()`` gives logistic heads;
+    ``head="quadratic"`` gives :class:`QuadraticHead`) on latents.
 
     ``add_positives`` / ``add_negatives`` / ``set_background`` take images (any fixed
     per-item shape, normally uint8 ``[N, H, W, 3]``); ``fit(encode)`` turns them into latents
@@ -50,11 +68,16 @@ class StageClassifiers(nn.Module):
     def __init__(self, num_stages: int, latent_dim: int, hidden: Sequence[int] = (64,),
                  lr: float = 1e-3, weight_decay: float = 1e-4, batch_size: int = 256,
                  steps: int = 500, noise_std: float = 0.0,
-                 other_positives_as_negatives: bool = True, seed: int = 0) -> None:
+                 other_positives_as_negatives: bool = True, head: str = "mlp",
+                 metric_rank: int | None = None, seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
                              f"got {num_stages}, {latent_dim}")
+        if head not in ("mlp", "quadratic"):
+            raise ValueError(f"classifier head must be 'mlp' or 'quadratic', got {head!r}")
+        self.head_kind = head
+        self.metric_rank = int(metric_rank or latent_dim)
         self.num_stages, self.latent_dim = int(num_stages), int(latent_dim)
         self.lr, self.weight_decay, self.batch_size = lr, weight_decay, int(batch_size)
         self.default_steps, self.noise_std = int(steps), float(noise_std)
@@ -69,7 +92,9 @@ class StageClassifiers(nn.Module):
         self.negatives: list[torch.Tensor | None] = [None] * (num_stages + 1)
         self.background: torch.Tensor | None = None
 
-    def _head(self, hidden: list[int]) -> nn.Sequential:
+    def _head(self, hidden: list[int]) -> nn.Module:
+        if self.head_kind == "quadratic":
+            return QuadraticHead(self.latent_dim, self.metric_rank)
         layers: list[nn.Module] = []
         d = self.latent_dim
         for h in hidden:
@@ -199,6 +224,9 @@ class StageClassifiers(nn.Module):
         self.input_loc[stage] = both.mean(0)
         self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
         head = self.heads[stage]
+        if isinstance(head, QuadraticHead):
+            with torch.no_grad():
+                head.centre.copy_((pos.mean(0) - self.input_loc[stage]) / self.input_scale[stage])
         opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         half = max(1, self.batch_size // 2)
         loss = torch.zeros(())

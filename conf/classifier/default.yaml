@@ -3,7 +3,10 @@ build:
   _target_: avid_rl.world_model.StageClassifiers
   num_stages: ${task.num_stages}
   latent_dim: ${world_model.build.latent_dim}
-  hidden: [64]                 # [] = logistic heads
+  head: mlp                    # mlp | quadratic (b - |A(z - c)|^2: log C a learned distance
+                               # to the goal, docs/diagnose.md)
+  hidden: [64]                 # mlp only; [] = logistic heads
+  metric_rank: null            # quadratic only: rows of A (null = latent_dim)
   lr: 1.0e-3
   weight_decay: 1.0e-4
   batch_size: 256              # half positives, half negatives (class-balanced)

@@ -1,5 +1,5 @@
-# The coffee scene with two stages that need no grasp: hover over the cup, then go above
-# the button (avid_rl.sim.tasks.ReachTask). The learning test's smaller lab task.
+# The coffee scene with two stages that need no grasp: the open fingers around the cup,
+# then above the button (avid_rl.sim.tasks.ReachTask); docs/diagnose.md.
 name: reach
 num_stages: 2
 sim: {}

@@ -17,9 +17,16 @@ class CoffeeTask(AvidTask):
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
+    # where the "default" setting puts the cup on the table (x, y ranges, m) at cup_spread 1
+    CUP_RANGE = ((-0.14, 0.06), (-0.16, 0.0))
+
     def __init__(self, *args, final_stage: str = "above_button",
-                 press_depth: float = 0.008, **kwargs) -> None:
+                 press_depth: float = 0.008, cup_spread: float = 1.0, **kwargs) -> None:
         _check_choice("final_stage", final_stage, self.FINAL_STAGES)
+        if not 0.0 <= cup_spread <= 1.0:
+            raise ValueError(f"cup_spread must be in [0, 1] (the fraction of CUP_RANGE the cup "
+                             f"is placed over), got {cup_spread}")
+        self.cup_spread = float(cup_spread)
         if not 0 < press_depth <= CoffeeMachine.BUTTON_TRAVEL:
             raise ValueError(f"press_depth must be in (0, {CoffeeMachine.BUTTON_TRAVEL}], got "
                              f"{press_depth}")
@@ -44,8 +51,9 @@ class CoffeeTask(AvidTask):
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
         if self.setting == "default":
-            self.cup.set_cup_pose(physics, [random_state.uniform(-0.14, 0.06),
-                                            random_state.uniform(-0.16, 0.0), 0.0])
+            xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
+                  for lo, hi in self.CUP_RANGE]
+            self.cup.set_cup_pose(physics, [*xy, 0.0])
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
