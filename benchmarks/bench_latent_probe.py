@@ -15,9 +15,16 @@ never from the evaluation seeds.
    model's open-loop prediction. Spearman correlations per start (mean), and the rank the
    true best action gets under each score (0 = ranked first).
 3. **MPC**: the configured latent CEM with ``log C_goal`` of privileged classifiers (trained
-   on the simulator's stage labels) for ``--steps`` steps from ``--starts`` starts of
+   on the simulator's stage labels; ``--reward instructions``: AVID's own classifiers before
+   any feedback, the cached classifiers phase) for ``--steps`` steps from ``--starts`` starts of
    ``--setting``: how often goal stage ``--goal``'s predicate is reached, the closest the
-   gripper gets to the cup, how often the cup is held; with ``--trace`` the path and C.
+   gripper gets to the cup (and to the goal's point, where one is defined), how often the
+   cup is held; with ``--trace`` the path and C. ``--reward action_embedding`` plans on
+   the distance to the instruction images in an embedding g learned from the robot's own
+   actions (g(z_{t+1}) - g(z_t) ~ a_t), no classifier and no simulator state.
+4. **Steer**: the same CEM on the densest reward the latent can give, -|probe(z) - goal
+   point| with the tcp probe (privileged), against the random planner: whether the world
+   model can be steered to a point at all, apart from any classifier.
 
 Usage (figures in docs/diagnose.md):
 
@@ -25,7 +32,9 @@ Usage (figures in docs/diagnose.md):
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --goal 2 --setting cup_in_gripper
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py -- world_model.train.steps=5000
     PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --pixel-probe-steps 1500 \
-        --skip landscape mpc
+        --skip landscape mpc steer
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_latent_probe.py --reward instructions \
+        --skip probe steer -- task=reach translator=oracle
 """
 
 from __future__ import annotations
@@ -78,6 +87,41 @@ def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0)
     return [round(1.0 - float(r), 3) for r in res]
 
 
+def goal_point(state: dict, name: str) -> torch.Tensor:
+    """Where the tcp should be for a goal: 5.5 cm above the cup's bottom (coffee's grasp pose,
+    reach's stage 1) or 2 cm above the button (the above-button stages)."""
+    if name == "cup":
+        return state["cup_pos"].float() + torch.tensor([0.0, 0.0, 0.055])
+    return state["button_top"].float() + torch.tensor([0.0, 0.0, 0.02])
+
+
+# which goal point each (task, stage) has, for the "closest to the goal" figures
+GOAL_POINTS = {("reach", 1): "cup", ("reach", 2): "button", ("coffee", 1): "cup",
+               ("coffee", 3): "button"}
+
+
+def action_embedding(z: torch.Tensor, actions: torch.Tensor, episode: torch.Tensor,
+                     steps: int = 3000, seed: int = 0):
+    """g(z) with g(z_{t+1}) - g(z_t) ~ a_t[:3] on the robot's own random data: the actions
+    are end-effector velocities, so g is a position read-out learned without the
+    simulator's state (on the quick reach cache g's linear tcp R^2 is ~0.84 / 0.88 / 0.66)."""
+    torch.manual_seed(seed)
+    zm, zs = z.mean(0), z.std(0) + 1e-6
+    zn = (z - zm) / zs
+    idx = torch.nonzero(episode[1:] == episode[:-1]).squeeze(-1)
+    net = torch.nn.Sequential(torch.nn.Linear(z.shape[1], 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, 3))
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for _ in range(steps):
+        i = idx[torch.randint(len(idx), (512,))]
+        loss = ((net(zn[i + 1]) - net(zn[i]) - actions[i, :3]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.requires_grad_(False)
+    return lambda latent: net((latent - zm) / zs)
+
+
 def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int,
                    seed: int = 0) -> list[float]:
     """Held-out R^2 of the world model's conv encoder trained *supervised* on pixels -> y:
@@ -109,8 +153,16 @@ def main() -> None:
     parser.add_argument("--goal", type=int, default=1)
     parser.add_argument("--setting", default="default")
     parser.add_argument("--trace", action="store_true")
+    parser.add_argument("--reward", default="privileged",
+                        choices=["privileged", "instructions", "action_embedding"],
+                        help="mpc/landscape: classifiers on the simulator's labels; AVID's own "
+                             "before any feedback (instruction images vs random robot frames); "
+                             "or (mpc only) the distance to the instruction images in an "
+                             "embedding learned from the robot's actions")
     parser.add_argument("--skip", nargs="*", default=[],
                         choices=["probe", "landscape", "mpc", "steer"])
+    parser.add_argument("--steer-to", default="cup", choices=["cup", "button"],
+                        help="steer: 5.5 cm above the cup's bottom, or 2 cm above the button")
     parser.add_argument("--pixel-probe-steps", type=int, default=0,
                         help="also train the encoder supervised on pixels for this many steps")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
@@ -127,7 +179,7 @@ def main() -> None:
     from avid_rl.envs.avid_env import make_env
     from avid_rl.learning.stagewise import log_prob_reward
     from avid_rl.runs.components import LatentModel, SimRobot, build_planner, to_plain
-    from avid_rl.runs.phases import collect_phase, world_model_phase
+    from avid_rl.runs.phases import collect_phase, load_dataset, world_model_phase
     from avid_rl.threads import configure_threads
     from avid_rl.world_model.train import load_world_model
 
@@ -145,8 +197,14 @@ def main() -> None:
     splits = [split_by_episode(f) for f in _robot_frames(data)]
     train = torch.cat([t for t, _ in splits])
     held = torch.cat([h for _, h in splits])
-    clf = privileged_classifiers(cfg, train, model.encode)
-    out: dict = {"overrides": args.overrides, "task": cfg.task.name}
+    if args.reward == "privileged":
+        clf = privileged_classifiers(cfg, train, model.encode)
+    else:
+        from avid_rl.runs.phases import load_instructions, trained_components
+
+        summary, _, _, clf = trained_components(cfg)
+        instructions = load_instructions(summary["instructions"])
+    out: dict = {"overrides": args.overrides, "task": cfg.task.name, "reward": args.reward}
     Path("outputs/bench").mkdir(parents=True, exist_ok=True)
 
     if "probe" not in args.skip:
@@ -206,17 +264,29 @@ def main() -> None:
     if "mpc" not in args.skip:
         planner = build_planner(cfg, wm)
         reward = log_prob_reward(clf, args.goal)
+        if args.reward == "action_embedding":
+            robot = load_dataset(data, "robot_random").frames.to_tensordict()
+            embed = action_embedding(enc(robot.get(keys.PIXELS)), robot.get(keys.ACTION).float(),
+                                     robot.get(keys.EPISODE))
+            with torch.no_grad():
+                goal_embedding = embed(enc(instructions[args.goal])).mean(0)
+
+            def reward(latents: torch.Tensor) -> torch.Tensor:
+                return -(embed(latents) - goal_embedding).norm(dim=-1)
+        point = GOAL_POINTS.get((cfg.task.name, args.goal))
         runs = []
         for i in range(args.starts):
             px, st = env.reset(seed=TUNING_SEED + i)
             planner.reset()
-            dmin, hit, held_any = 9.0, -1, False
+            dmin, hit, held_any, dgoal = 9.0, -1, False, 9.0
             for t in range(args.steps):
                 z = model.encode(torch.as_tensor(px)[None])
                 a = planner.plan(z, reward).reshape(-1).clamp(-1, 1)
                 px, st = env.step(a)
                 d = float((st["ee_pos"] - st["cup_pos"]).norm())
                 dmin = min(dmin, d)
+                if point is not None:
+                    dgoal = min(dgoal, float((st["ee_pos"] - goal_point(st, point)).norm()))
                 held_any |= bool(st["cup_grasped"] > 0.5)
                 if hit < 0 and bool(st["predicates"][args.goal - 1]):
                     hit = t + 1
@@ -230,20 +300,24 @@ def main() -> None:
                 frame = np.asarray(px).repeat(4, 0).repeat(4, 1)
                 iio.imwrite(f"outputs/bench/latent_probe_goal{args.goal}_start{i}.png", frame)
             runs.append({"reached_step": hit, "closest_tcp_cup_m": round(dmin, 3),
+                         "closest_goal_m": round(dgoal, 3) if point else None,
                          "cup_held": held_any})
         out["mpc"] = {"goal": args.goal, "setting": args.setting, "starts": args.starts,
                       "reached": sum(r["reached_step"] > 0 for r in runs),
                       "median_closest_tcp_cup_m": float(np.median(
                           [r["closest_tcp_cup_m"] for r in runs])),
+                      "median_closest_goal_m": float(np.median(
+                          [r["closest_goal_m"] for r in runs])) if point else None,
                       "cup_held": sum(r["cup_held"] for r in runs), "runs": runs}
         print(f"MPC towards stage {args.goal} from '{args.setting}' ({args.starts} starts, "
               f"{args.steps} steps): reached {out['mpc']['reached']}, median closest "
               f"tcp-cup {out['mpc']['median_closest_tcp_cup_m']:.3f} m, cup held in "
-              f"{out['mpc']['cup_held']}", flush=True)
+              f"{out['mpc']['cup_held']}; median closest to the goal point "
+              f"{out['mpc']['median_closest_goal_m']}", flush=True)
     if "steer" not in args.skip:
         # Can the model be steered at all? Plan on the densest reward the latent can give,
         # -|probe(z) - target| with the tcp probe, towards a point 5.5 cm above the cup's
-        # bottom (reach's stage-1 pose); the random planner is the floor.
+        # bottom (reach's stage-1 pose) or above the button; the random planner is the floor.
         tcp_probe = fit_probe(enc(train.get(keys.PIXELS)),
                               train.get((keys.STATE, "ee_pos")).float())
         planner = build_planner(cfg, wm)
@@ -252,7 +326,7 @@ def main() -> None:
             runs = []
             for i in range(args.starts):
                 px, st = env.reset(seed=TUNING_SEED + i)
-                target = st["cup_pos"].float() + torch.tensor([0.0, 0.0, 0.055])
+                target = goal_point(st, args.steer_to)
                 planner.reset()
 
                 def reward(latents: torch.Tensor, target=target) -> torch.Tensor:
@@ -274,11 +348,12 @@ def main() -> None:
                           "within_3cm": sum(r["closest_m"] <= 0.03 for r in runs),
                           "within_5cm": sum(r["closest_m"] <= 0.05 for r in runs),
                           "runs": runs}
-            print(f"steer ({who}, {args.starts} starts, {args.steps} steps) to 5.5 cm above the "
-                  f"cup: median closest {steer[who]['median_closest_m']:.3f} m, final "
+            print(f"steer ({who}, {args.starts} starts, {args.steps} steps) to the "
+                  f"{args.steer_to} target: median closest "
+                  f"{steer[who]['median_closest_m']:.3f} m, final "
                   f"{steer[who]['median_final_m']:.3f} m, within 3 / 5 cm "
                   f"{steer[who]['within_3cm']} / {steer[who]['within_5cm']}", flush=True)
-        out["steer"] = steer
+        out["steer"] = {"to": args.steer_to, **steer}
     out["wall_s"] = round(time.monotonic() - t0, 1)
     dest = Path("outputs/bench/latent_probe.json")
     dest.parent.mkdir(parents=True, exist_ok=True)
