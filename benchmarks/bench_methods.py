@@ -79,6 +79,20 @@ def main() -> None:
     z = wm.encode(px[:1])[0].detach()
     rows.append(("tcn latent CEM plan (100 cand x 8 steps x 3 iters, decode+embed)",
                  timed(lambda: planner.plan(z), 2)))
+    from avid_rl.methods.tcn import AmortizedEmbedding
+
+    fast = TCNReward(tcn, wm, targets, 8, amortized=AmortizedEmbedding(32, 32).eval())
+    quick_cem = LatentCEM(wm, fast, horizon=8, num_candidates=300, num_elites=30,
+                          iterations=3, seed=0)
+    rows.append(("tcn latent CEM plan (300 cand x 8 steps x 3 iters, amortized psi(z))",
+                 timed(lambda: quick_cem.plan(z), 5)))
+    from avid_rl.learning.stagewise import log_prob_reward
+    from avid_rl.world_model import StageClassifiers
+
+    avid_cem = LatentCEM(wm, log_prob_reward(StageClassifiers(1, 32), 1), horizon=8,
+                         num_candidates=300, num_elites=30, iterations=3, seed=0)
+    rows.append(("avid latent CEM plan (300 cand x 8 steps x 3 iters, log C reward)",
+                 timed(lambda: avid_cem.plan(z), 5)))
     print(f"threads={args.threads}")
     for name, t in rows:
         print(f"{name:70s} {1000 * t:9.1f} ms")

@@ -62,10 +62,14 @@ sizes:
     wm_steps: 1500
     wm_batch: 16
     wm_seq: 8
-    horizon: 8
-    num_candidates: 100
-    num_elites: 10
-    iterations: 3
+    # psi(z) ~ phi(decode(z)) fitted this many steps, so TCN plans at AVID's cost and sizes;
+    # 0 = decode and embed every candidate step (the paper's definition, ~100x slower)
+    amortize_steps: 1000
+    amortize_frames: 4000
+    horizon: ${search.horizon}
+    num_candidates: ${search.num_candidates}
+    num_elites: ${search.num_elites}
+    iterations: ${search.iterations}
     online_iterations: 0
     online_episodes: 5
     eval_trials: "${oc.select:algorithm.eval.trials,null}"

@@ -461,6 +461,35 @@ def test_tcn_reward_prefers_the_time_aligned_target() -> None:
     assert r[0, 0, 0] > r[0, 1, 0] and r[0, 1, 1] > r[0, 0, 1]
 
 
+
+def test_tcn_amortized_reward_ranks_like_the_decoded_one() -> None:
+    """psi(z) stands in for phi(decode(z)) (amortize_steps > 0): on latents it was not fitted
+    on, the reward it gives orders candidates as the decoded reward does."""
+    from avid_rl.methods.tcn import fit_amortized
+
+    class Decoder:  # latent -> a flat image whose three channels are sigmoid(z[:3])
+        def decode(self, z):
+            return torch.sigmoid(z[..., :3])[..., None, None].expand(*z.shape[:-1], 3, 8, 8)
+
+    class ChannelEmbed(torch.nn.Module):  # phi: unit-norm channel means
+        def forward(self, x):
+            return torch.nn.functional.normalize(x.mean(dim=(2, 3)), dim=-1)
+
+    g = torch.Generator().manual_seed(0)
+    torch.manual_seed(0)
+    psi, cosine = fit_amortized(ChannelEmbed(), Decoder(), torch.randn(3000, 8, generator=g),
+                                steps=1500)
+    assert cosine > 0.95
+    targets = torch.nn.functional.normalize(torch.randn(3, 3, generator=g), dim=-1)
+    exact = TCNReward(ChannelEmbed(), Decoder(), targets, horizon_len=2)
+    fast = TCNReward(ChannelEmbed(), Decoder(), targets, horizon_len=2, amortized=psi)
+    z = torch.randn(1, 64, 2, 8, generator=g)  # [B, N, L, D] planner candidates
+    r_exact, r_fast = exact(z).sum(-1).flatten(), fast(z).sum(-1).flatten()
+    assert r_fast.shape == r_exact.shape == (64,)
+    rank = lambda v: v.argsort().argsort().float()  # noqa: E731
+    assert torch.corrcoef(torch.stack([rank(r_exact), rank(r_fast)]))[0, 1] > 0.9
+
+
 def test_pixel_cem_is_the_one_cem_and_climbs_the_pixel_reward() -> None:
     """The pixel-space ablation plans with LatentCEM over flattened frames: with dynamics
     that brighten the frame by action[0] and a classifier that likes bright frames, the

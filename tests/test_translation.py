@@ -353,3 +353,19 @@ def test_demo_negatives_are_frames_before_each_stage_boundary() -> None:
     assert t == {0: [4, 5, 6, 7, 8, 9], 1: [0, 1, 2], 2: [0, 1, 2, 3, 4, 5, 6, 7]}
     with pytest.raises(ValueError, match="margin"):
         demo_negatives(frames, IdentityTranslator(), margin=-1)
+
+
+def test_approach_positives_are_the_frames_just_before_each_instruction_frame() -> None:
+    from avid_rl.translation import IdentityTranslator, approach_positives
+
+    n = 10  # two demos of 5 frames: instruction 0 at t=0, stage 1 at t=3 (and t=4)
+    instr = torch.tensor([0, -1, -1, 1, -1, 0, -1, -1, -1, 1])
+    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
+    frames = TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
+                         keys.EPISODE: torch.tensor([0] * 5 + [1] * 5),
+                         keys.STEP: torch.tensor([0, 1, 2, 3, 4] * 2)}, batch_size=[n])
+    pos = approach_positives(frames, IdentityTranslator(), window=2)
+    assert {s: v[:, 0, 0, 0].tolist() for s, v in pos.items()} == {1: [1, 2, 7, 8]}
+    assert approach_positives(frames, IdentityTranslator(), window=0) == {}
+    with pytest.raises(ValueError, match="window"):
+        approach_positives(frames, IdentityTranslator(), window=-1)

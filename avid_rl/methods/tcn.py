@@ -119,6 +119,50 @@ def demo_targets(net: TCNEmbedding, pixels: torch.Tensor, videos: Sequence[tuple
     return torch.stack(rows).mean(0)
 
 
+class AmortizedEmbedding(nn.Module):
+    """``psi``: latent [N, D] -> unit-norm embedding [N, E], regressed on
+    ``phi(decode(latent))`` so that TCN's reward costs one MLP per candidate step instead of
+    a decode and a conv net (benchmarks/bench_methods.py)."""
+
+    def __init__(self, latent_dim: int, embed_dim: int, hidden: int = 256) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(latent_dim, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, embed_dim))
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        return nn.functional.normalize(self.net(latent), dim=-1)
+
+
+@torch.no_grad()
+def decoded_embeddings(tcn: TCNEmbedding, model: Any, latents: torch.Tensor,
+                       chunk: int = 512) -> torch.Tensor:
+    """``phi(decode(z))`` [N, E] for latents [N, D], in chunks (the paper's TCN reward input)."""
+    return torch.cat([tcn(model.decode(latents[i:i + chunk]).clamp(0, 1) - 0.5)
+                      for i in range(0, latents.shape[0], chunk)])
+
+
+def fit_amortized(tcn: TCNEmbedding, model: Any, latents: torch.Tensor, *, steps: int,
+                  batch_size: int = 256, lr: float = 1e-3, seed: int = 0,
+                  logger: object | None = None) -> tuple[AmortizedEmbedding, float]:
+    """``psi`` fitted to ``phi(decode(z))`` on ``latents`` (every 10th held out), and its
+    held-out agreement: the mean cosine similarity of psi(z) and phi(decode(z))."""
+    targets = decoded_embeddings(tcn, model, latents)
+    held = torch.arange(latents.shape[0]) % 10 == 0
+    z_tr, y_tr = latents[~held], targets[~held]
+    psi = AmortizedEmbedding(latents.shape[1], targets.shape[1])
+
+    def batch_loss(gen: torch.Generator) -> torch.Tensor:
+        i = torch.randint(z_tr.shape[0], (batch_size,), generator=gen)
+        return (psi(z_tr[i]) - y_tr[i]).pow(2).sum(-1).mean()
+
+    fit_minibatches(psi, batch_loss, steps=steps, lr=lr, seed=seed, name="tcn_amortized",
+                    logger=logger)
+    psi.requires_grad_(False)
+    with torch.no_grad():
+        cosine = float((psi(latents[held]) * targets[held]).sum(-1).mean()) if held.any() else 1.0
+    return psi, cosine
+
+
 class TCNReward:
     """``reward_fn`` for :class:`LatentCEM`: ``-||phi(decode(z_t)) - target_t||``.
 
@@ -129,16 +173,20 @@ class TCNReward:
     """
 
     def __init__(self, tcn: TCNEmbedding, model: Any, targets: torch.Tensor,
-                 horizon_len: int, chunk: int = 512) -> None:
+                 horizon_len: int, chunk: int = 512,
+                 amortized: AmortizedEmbedding | None = None) -> None:
         self.tcn, self.model, self.targets = tcn, model, targets
         self.horizon_len, self.chunk, self.time = int(horizon_len), int(chunk), 0
+        self.amortized = amortized  # psi(z) in place of phi(decode(z)) when set
 
     @torch.no_grad()
     def embed_latents(self, latents: torch.Tensor) -> torch.Tensor:
         flat = latents.reshape(-1, latents.shape[-1])
-        out = [self.tcn(self.model.decode(flat[i:i + self.chunk]).clamp(0, 1) - 0.5)
-               for i in range(0, flat.shape[0], self.chunk)]
-        return torch.cat(out).reshape(*latents.shape[:-1], -1)
+        if self.amortized is not None:
+            emb = self.amortized(flat)
+        else:
+            emb = decoded_embeddings(self.tcn, self.model, flat, self.chunk)
+        return emb.reshape(*latents.shape[:-1], -1)
 
     def __call__(self, latents: torch.Tensor) -> torch.Tensor:
         emb = self.embed_latents(latents)
@@ -189,6 +237,7 @@ class TCNRunner(MethodRunner):
                  world_model_train: Mapping[str, Any] | None = None,
                  planner: Mapping[str, Any] | None = None, online_iterations: int = 0,
                  online_episodes: int = 5, online_train_steps: int = 200,
+                 amortize_steps: int = 0, amortize_frames: int = 4000,
                  shared_rl: bool = True, **common: Any) -> None:
         super().__init__(**common)
         self.embed_dim, self.channels = int(embed_dim), int(channels)
@@ -200,6 +249,27 @@ class TCNRunner(MethodRunner):
         self.planner_cfg = dict(planner or {})
         self.online_iterations, self.online_episodes = int(online_iterations), int(online_episodes)
         self.online_train_steps = int(online_train_steps)
+        if amortize_steps < 0 or amortize_frames < 1:
+            raise ValueError(f"tcn: amortize_steps must be >= 0 and amortize_frames >= 1, got "
+                             f"{amortize_steps} and {amortize_frames}")
+        self.amortize_steps, self.amortize_frames = int(amortize_steps), int(amortize_frames)
+
+    def _amortize(self, tcn: TCNEmbedding, model: Any, pixels: torch.Tensor,
+                  seed: int) -> tuple[AmortizedEmbedding, float]:
+        """psi on the latents of ``amortize_frames`` random robot frames and of the model's
+        predictions 1-4 random steps ahead of them (what the planner scores)."""
+        gen = torch.Generator().manual_seed(seed)
+        n = min(self.amortize_frames, pixels.shape[0])
+        pick = torch.randperm(pixels.shape[0], generator=gen)[:n]
+        with torch.no_grad():
+            z = torch.cat([model.encode(pixels[pick[i:i + 256]])[0] for i in range(0, n, 256)])
+            ahead, zk = [], z
+            for _ in range(4):
+                zk = model.transition(zk, torch.rand(n, model.action_dim, generator=gen) * 2 - 1)
+                ahead.append(zk)
+        latents = torch.cat([z, torch.cat(ahead)[torch.randperm(4 * n, generator=gen)[:n]]])
+        return fit_amortized(tcn, model, latents, steps=self.amortize_steps, seed=seed,
+                             logger=self.logger)
 
     def build_planner(self, model: Any, reward: TCNReward, seed: int) -> Any:
         if self.planner_factory is not None:
@@ -241,6 +311,9 @@ class TCNRunner(MethodRunner):
         for p in model.parameters():
             p.requires_grad_(False)
         reward = TCNReward(tcn, model, targets, 1)
+        amortized_cosine = None
+        if self.amortize_steps > 0:
+            reward.amortized, amortized_cosine = self._amortize(tcn, model, r_pix, seed)
         planner = self.build_planner(model, reward, seed)
         reward.horizon_len = int(getattr(planner, "horizon", 1)) * int(
             getattr(planner, "action_repeat", 1))
@@ -263,8 +336,11 @@ class TCNRunner(MethodRunner):
             model.eval()
             for p in model.parameters():
                 p.requires_grad_(False)
+            if self.amortize_steps > 0:  # the decoder moved: refit psi to it
+                reward.amortized, amortized_cosine = self._amortize(tcn, model, r_pix, seed)
         return Trained(policy, DataBudget(demo=len(human), pretraining=len(random),
                                           online=online_images),
                        extra={"tcn_loss": tcn_losses[-1] if tcn_losses else None,
+                              "amortized_cosine": amortized_cosine,
                               "world_model": {k: v for k, v in wm_stats.items()
                                               if isinstance(v, int | float | str)}})

@@ -262,12 +262,16 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
         for stage, images in instructions.items():
             classifiers.add_positives(stage, images)
         margin = OmegaConf.select(cfg, "classifier.train.demo_negatives", default=None)
-        if margin is not None and translator is not None:
-            from avid_rl.translation import demo_negatives
+        window = int(OmegaConf.select(cfg, "classifier.train.approach_positives", default=0))
+        if (margin is not None or window > 0) and translator is not None:
+            from avid_rl.translation import approach_positives, demo_negatives
 
             demos = load_dataset(data, "human_demos").frames.to_tensordict()
-            for stage, images in demo_negatives(demos, translator, int(margin)).items():
-                classifiers.add_negatives(stage, images)
+            if margin is not None:
+                for stage, images in demo_negatives(demos, translator, int(margin)).items():
+                    classifiers.add_negatives(stage, images)
+            for stage, images in approach_positives(demos, translator, window).items():
+                classifiers.add_positives(stage, images)
         robot = load_dataset(data, "robot_random").frames
         pixels = robot.get(keys.PIXELS).contiguous()
         losses = classifiers.fit(encode=lambda px: encode(world_model, px),

@@ -3,6 +3,7 @@ identity/oracle translators, instruction images and the fidelity metric."""
 
 from avid_rl.translation.fidelity import fidelity_report, l1_error, psnr
 from avid_rl.translation.instructions import (
+    approach_positives,
     demo_negatives,
     instruction_images,
     save_instruction_figure,
@@ -29,6 +30,7 @@ __all__ = [
     "PatchDiscriminator",
     "ResnetGenerator",
     "apply_translator",
+    "approach_positives",
     "build_translator",
     "fidelity_report",
     "demo_negatives",

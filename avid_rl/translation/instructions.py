@@ -146,3 +146,34 @@ def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
     translated = apply_translator(translate, frames[chosen].to_tensordict())
     return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
             for s in sorted(picks)}
+
+
+def approach_positives(frames: TensorDictBase, translate: Callable, window: int
+                       ) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [m_i, H, W, 3]}``: the ``window`` translated demo frames just before each
+    stage-i instruction frame (i >= 1), as extra positives for C_i.
+
+    The paper's C_i sees only the instruction frame itself, so its slope ends at the goal;
+    the last steps of the demo's approach widen the positive region along the path that
+    leads there (docs/diagnose.md). ``window=0`` gives nothing (the paper).
+    """
+    _check_frames(frames)
+    if window < 0:
+        raise ValueError(f"window must be >= 0, got {window}")
+    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
+    picks: dict[int, list[torch.Tensor]] = {}
+    for ep in torch.unique(episode).tolist() if window else []:
+        idx = torch.nonzero(episode == ep).flatten()
+        t = step[idx] if step is not None else torch.arange(idx.numel())
+        marks = {int(instr[j]): int(t[k]) for k, j in enumerate(idx.tolist()) if instr[j] >= 1}
+        for stage, t_stage in marks.items():
+            sel = (t >= t_stage - window) & (t < t_stage)
+            if sel.any():
+                picks.setdefault(stage, []).append(idx[sel])
+    if not picks:
+        return {}
+    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
+    translated = apply_translator(translate, frames[chosen].to_tensordict())
+    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
+            for s in sorted(picks)}

@@ -21,3 +21,7 @@ train:
   # negatives for C_i, so C_i cannot tell "translated" from "real" instead of "done" from
   # "not done"; null = only the paper's negatives (robot images). docs/diagnose.md.
   demo_negatives: null
+  # The translated demo frames this many steps before each instruction frame as extra
+  # positives for C_i, widening its slope along the approach; 0 = the paper (instruction
+  # frames only). docs/diagnose.md.
+  approach_positives: 0

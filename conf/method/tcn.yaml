@@ -23,13 +23,18 @@ world_model_train:  # avid_rl.world_model.train.train_world_model keys
   prediction_k: ${sizes.tcn.wm_seq}
   num_pictures: 2
 # LatentCEM sizes. Through the pipeline these go on top of AVID's cfg.planner (same class
-# and settings): every candidate step is decoded and embedded, so TCN needs fewer.
+# and settings); with amortize_steps > 0 they default to AVID's own search sizes.
 planner:
   horizon: ${sizes.tcn.horizon}
   num_candidates: ${sizes.tcn.num_candidates}
   num_elites: ${sizes.tcn.num_elites}
   iterations: ${sizes.tcn.iterations}
   reward_on: all
+# psi(z) ~ phi(decode(z)) (avid_rl.methods.tcn.AmortizedEmbedding) fitted on the latents of
+# this many random robot frames and of predictions from them: the reward then costs an MLP per
+# candidate step, not a decode + conv (benchmarks/bench_methods.py); 0 = the paper's definition
+amortize_steps: ${sizes.tcn.amortize_steps}
+amortize_frames: ${sizes.tcn.amortize_frames}
 online_iterations: ${sizes.tcn.online_iterations}
 online_episodes: ${sizes.tcn.online_episodes}
 online_train_steps: 200

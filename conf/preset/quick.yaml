@@ -30,4 +30,4 @@ sizes:
   bco: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1, online_episodes: 3}
   full_video: {inverse_steps: 800, policy_steps: 800, batch_size: 32, online_iterations: 1, online_episodes: 3}
   pixel_space: {dynamics_steps: 800, classifier_steps: 400, num_candidates: 32, num_elites: 4, iterations: 2, horizon: 4, replan_every: 10}
-  tcn: {tcn_steps: 500, wm_steps: 1500, online_iterations: 0, num_candidates: 32, num_elites: 4, iterations: 2, horizon: 5}
+  tcn: {tcn_steps: 500, wm_steps: 1500, online_iterations: 0}  # plans with search (amortized reward)

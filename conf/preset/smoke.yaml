@@ -37,4 +37,4 @@ sizes:
   bco: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0, eval_trials: 2, eval_steps: 8}
   full_video: {inverse_steps: 3, policy_steps: 3, batch_size: 8, online_iterations: 0, eval_trials: 2, eval_steps: 8}
   pixel_space: {dynamics_steps: 3, classifier_steps: 3, batch_size: 8, num_candidates: 8, num_elites: 2, iterations: 1, horizon: 2, replan_every: 2, eval_trials: 2}
-  tcn: {tcn_steps: 3, batch_size: 8, wm_steps: 3, wm_batch: 4, wm_seq: 4, latent_dim: 8, wm_channels: 8, horizon: 2, num_candidates: 8, num_elites: 2, iterations: 1, online_iterations: 0, eval_trials: 2, eval_steps: 8, neg_gap: 3}
+  tcn: {tcn_steps: 3, batch_size: 8, wm_steps: 3, wm_batch: 4, wm_seq: 4, latent_dim: 8, wm_channels: 8, horizon: 2, num_candidates: 8, num_elites: 2, iterations: 1, online_iterations: 0, eval_trials: 2, eval_steps: 8, neg_gap: 3, amortize_steps: 5, amortize_frames: 32}
