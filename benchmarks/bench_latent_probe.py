@@ -104,7 +104,7 @@ def action_embedding(z: torch.Tensor, actions: torch.Tensor, episode: torch.Tens
                      steps: int = 3000, seed: int = 0):
     """g(z) with g(z_{t+1}) - g(z_t) ~ a_t[:3] on the robot's own random data: the actions
     are end-effector velocities, so g is a position read-out learned without the
-    simulator's state (on the quick reach cache g's linear tcp R^2 is ~0.84 / 0.88 / 0.66)."""
+    simulator's state (``main`` prints how linearly g holds the tcp, as a diagnostic)."""
     torch.manual_seed(seed)
     zm, zs = z.mean(0), z.std(0) + 1e-6
     zn = (z - zm) / zs
@@ -266,10 +266,18 @@ def main() -> None:
         reward = log_prob_reward(clf, args.goal)
         if args.reward == "action_embedding":
             robot = load_dataset(data, "robot_random").frames.to_tensordict()
-            embed = action_embedding(enc(robot.get(keys.PIXELS)), robot.get(keys.ACTION).float(),
+            z_robot = enc(robot.get(keys.PIXELS))
+            embed = action_embedding(z_robot, robot.get(keys.ACTION).float(),
                                      robot.get(keys.EPISODE))
             with torch.no_grad():
                 goal_embedding = embed(enc(instructions[args.goal])).mean(0)
+                g_all = torch.cat([embed(z_robot), torch.ones(len(robot), 1)], 1)
+            tcp = robot.get((keys.STATE, "ee_pos")).float()
+            fit = g_all @ torch.linalg.lstsq(g_all, tcp).solution
+            out["action_embedding_tcp_r2"] = [round(float(v), 3) for v in 1 - (
+                (fit - tcp) ** 2).sum(0) / ((tcp - tcp.mean(0)) ** 2).sum(0)]
+            print("action embedding: linear tcp R^2 from g (diagnostic only)",
+                  out["action_embedding_tcp_r2"], flush=True)
 
             def reward(latents: torch.Tensor) -> torch.Tensor:
                 return -(embed(latents) - goal_embedding).norm(dim=-1)

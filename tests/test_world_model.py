@@ -339,7 +339,7 @@ def test_overshoot_trains_only_the_mean_dynamics(squares) -> None:
     loss_fn = WorldModelLoss(m, overshoot=1.0)
     seqs = sample_sequences(squares.sequence_buffer(4, 16), 4, 4)
     out = loss_fn(seqs)
-    assert "loss_overshoot" in out.keys() and float(out["loss_overshoot"]) > 0
+    assert "loss_overshoot" in out.keys() and float(out["loss_overshoot"].detach()) > 0
     out["loss_overshoot"].backward()
     grads = {n: p.grad for n, p in m.named_parameters() if p.grad is not None}
     assert grads and all(n.startswith("dynamics_net.mean_net") for n in grads), sorted(grads)
