@@ -1,0 +1,40 @@
+"""AVID's whole loop against the random planner on the point lab, over a few seeds.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_point_lab.py [--seeds 0 1 2] [--head mlp]
+
+The point lab (avid_rl.testing.point_lab) runs the real world model, classifiers, latent
+CEM, Algorithm 1 and evaluator where the latent is the position; tests/test_learning.py
+asserts the gap on seed 0. Prints per-stage successes, key presses and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import avid_rl  # noqa: F401  (torch before dm_control)
+from avid_rl.testing.point_lab import run_point_lab
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--head", default="mlp", choices=["mlp", "quadratic"])
+    ap.add_argument("--trials", type=int, default=20)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in args.seeds:
+            for planner in ("cem", "random"):
+                t0 = time.monotonic()
+                r = run_point_lab(f"{tmp}/{planner}{seed}", planner=planner, seed=seed,
+                                  trials=args.trials, head=args.head)
+                print(f"seed {seed} {planner:6s}: stages {r.successes} / {r.trials}, key presses "
+                      f"yes/no {r.key_presses[0]}/{r.key_presses[1]}, "
+                      f"{time.monotonic() - t0:.1f} s", flush=True)
+    print("rerun: PYTHONPATH=. .venv/bin/python benchmarks/bench_point_lab.py --seeds",
+          *args.seeds, "--head", args.head)
+
+
+if __name__ == "__main__":
+    main()
