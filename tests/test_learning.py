@@ -15,11 +15,30 @@ import pytest
 from avid_rl.testing.point_lab import run_point_lab
 
 
-def test_avid_gets_the_stages_done_more_often_than_the_random_planner(tmp_path: Path) -> None:
-    avid = run_point_lab(tmp_path / "avid", planner="cem", seed=0)
-    floor = run_point_lab(tmp_path / "random", planner="random", seed=0)
+@pytest.mark.parametrize("render,world_model_steps", [
+    ("colour", 400),  # the frame's colour is the position
+    ("dot", 1500),    # a 4-px dot: the position is *where* something is, as for a gripper
+])
+def test_avid_gets_the_stages_done_more_often_than_the_random_planner(
+        tmp_path: Path, render: str, world_model_steps: int) -> None:
+    kw = {"seed": 0, "render": render, "world_model_steps": world_model_steps}
+    avid = run_point_lab(tmp_path / "avid", planner="cem", **kw)
+    floor = run_point_lab(tmp_path / "random", planner="random", **kw)
     for stage in (1, 2):  # the 95 % intervals do not overlap
         assert avid.interval(stage)[0] > floor.interval(stage)[1], (stage, avid, floor)
     assert avid.key_presses[0] >= 1  # it learned with feedback: a confirmed goal at least
     with pytest.raises(ValueError, match="planner"):
         run_point_lab(tmp_path / "x", planner="tcn")
+
+
+def test_point_world_dot_render_shows_where_the_point_is() -> None:
+    from avid_rl.testing.toy import PointWorld
+
+    world = PointWorld(image_size=32, render="dot", dot=4)
+    for x in (0.0, 0.5, 1.0):
+        px = world.set_position(x)[0]
+        cols = px[..., 0].amax(0).nonzero().flatten()
+        assert px.dtype.is_floating_point is False and len(cols) == 4
+        assert int(cols[0]) == round(x * 28)
+    with pytest.raises(ValueError, match="render"):
+        PointWorld(render="sketch")

@@ -35,15 +35,17 @@ IMAGE_SIZE = 32
 STAGE_ENDS = (0.05, 0.3, 0.6)  # the start (stage 0) and the two stage goals
 
 
-def point_lab_world() -> PointWorld:
-    """Two stages 0.3 apart from the start, 4 cm radius, 4 cm a step, a little noise."""
+def point_lab_world(render: str = "colour") -> PointWorld:
+    """Two stages 0.3 apart from the start, 4 cm radius, 4 cm a step, a little noise;
+    ``render="dot"`` shows the position as a 4-px dot instead of the frame's colour."""
     return PointWorld(centers=STAGE_ENDS[1:], radius=0.04, start=STAGE_ENDS[0], gain=0.04,
-                      image_size=IMAGE_SIZE, noise=0.005)
+                      image_size=IMAGE_SIZE, noise=0.005, render=render)
 
 
-def point_lab_dataset(episodes: int = 40, steps: int = 20, seed: int = 0) -> FrameDataset:
+def point_lab_dataset(episodes: int = 40, steps: int = 20, seed: int = 0,
+                      render: str = "colour") -> FrameDataset:
     """Random-action episodes from random positions: the robot's random data."""
-    world, rng = point_lab_world(), np.random.default_rng(seed)
+    world, rng = point_lab_world(render), np.random.default_rng(seed)
     frames = []
     for ep in range(episodes):
         world.reset(seed=ep)
@@ -79,23 +81,24 @@ class PointLabResult:
 
 
 def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, trials: int = 20,
-                  head: str = "mlp") -> PointLabResult:
+                  head: str = "mlp", render: str = "colour",
+                  world_model_steps: int = 400) -> PointLabResult:
     """Train the world model and C_0..C_2, run Algorithm 1, evaluate ``trials`` trials on
     seeds 1000+ (about 10 s on 2 cores); ``planner="random"`` swaps only the planner."""
     if planner not in ("cem", "random"):
         raise ValueError(f"planner must be 'cem' or 'random', got {planner!r}")
     out = Path(out_dir)
     torch.manual_seed(seed)
-    data = point_lab_dataset(seed=seed)
+    data = point_lab_dataset(seed=seed, render=render)
     world_model = WorldModel(latent_dim=4, action_dim=4, image_size=IMAGE_SIZE, channels=8,
                              dynamics_hidden=[64, 64])
-    train_cfg = {"steps": 400, "batch_size": 16, "seq_len": 8, "pictures": False, "seed": seed,
-                 "resume": False, "log_every": 50, "checkpoint_every": 1000}
+    train_cfg = {"steps": world_model_steps, "batch_size": 16, "seq_len": 8, "pictures": False,
+                 "seed": seed, "resume": False, "log_every": 50, "checkpoint_every": 1000}
     train_world_model(world_model, data, train_cfg, out / "world_model")
     model = LatentModel(world_model, train_cfg, out / "train")
     classifiers = StageClassifiers(num_stages=2, latent_dim=4, head=head, hidden=[16],
                                    steps=300, seed=seed)
-    world = point_lab_world()
+    world = point_lab_world(render)
     for stage, x in enumerate(STAGE_ENDS):  # "instruction images": frames at the stage ends
         classifiers.add_positives(stage, torch.stack(
             [world.set_position(x + d)[0] for d in np.linspace(-0.01, 0.01, 5)]))
@@ -111,10 +114,10 @@ def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, tria
     else:
         search = RandomPlanner(seed=seed)
     plan = LatentPlanner(search)
-    with StageWiseTrainer(point_lab_world(), model, classifiers, plan, SimOracle(), algo,
+    with StageWiseTrainer(point_lab_world(render), model, classifiers, plan, SimOracle(), algo,
                           out / "train", initial_data=data.frames.to_tensordict()) as trainer:
         training = trainer.run()
-    result = evaluate(point_lab_world(), model, classifiers, plan, algo, out / "eval",
+    result = evaluate(point_lab_world(render), model, classifiers, plan, algo, out / "eval",
                       training=training, task="point_lab")
     return PointLabResult(list(result.successes), trials,
                           (int(training.get("queries_success", 0)),

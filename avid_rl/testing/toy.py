@@ -30,9 +30,15 @@ class PointWorld:
 
     def __init__(self, centers: tuple[float, ...] = (0.3, 0.55, 0.8), radius: float = 0.05,
                  start: float = 0.05, gain: float = 0.05, image_size: int = 8, noise: float = 0.0,
-                 trap: tuple[float, float] | None = None, action_dim: int = 4) -> None:
+                 trap: tuple[float, float] | None = None, action_dim: int = 4,
+                 render: str = "colour", dot: int = 4) -> None:
         if not centers:
             raise ValueError("PointWorld needs at least one stage centre")
+        if render not in ("colour", "dot"):
+            raise ValueError(f"render must be 'colour' or 'dot', got {render!r}")
+        # "colour": every pixel encodes x; "dot": a dot x of the way across a dark frame,
+        # which is how a robot's gripper shows its position
+        self.render, self.dot = render, int(dot)
         self.centers = tuple(float(c) for c in centers)
         self.num_stages = len(self.centers)
         self.action_dim = action_dim
@@ -44,8 +50,13 @@ class PointWorld:
     def _obs(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         value = int(round(self.x * 255))
         pixels = torch.zeros(self.image_size, self.image_size, 3, dtype=torch.uint8)
-        pixels[..., 0] = value
-        pixels[..., 1] = 255 - value
+        if self.render == "dot":
+            left = int(round(self.x * (self.image_size - self.dot)))
+            top = (self.image_size - self.dot) // 2
+            pixels[top:top + self.dot, left:left + self.dot] = 255
+        else:
+            pixels[..., 0] = value
+            pixels[..., 1] = 255 - value
         preds = torch.tensor([abs(self.x - c) < self.radius for c in self.centers])
         bad = self.trap is not None and self.trap[0] <= self.x <= self.trap[1]
         position = torch.tensor([self.x], dtype=torch.float32)
