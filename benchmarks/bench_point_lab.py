@@ -1,7 +1,7 @@
 """AVID's whole loop against the random planner on the point lab, over a few seeds.
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_point_lab.py [--seeds 0 1 2] [--head mlp] \
-        [--render colour|dot] [--world-model-steps 400]
+        [--render colour|dot] [--world-model-steps 400] [--dot 4]
 
 The point lab (avid_rl.testing.point_lab) runs the real world model, classifiers, latent
 CEM, Algorithm 1 and evaluator where the latent is the position; tests/test_learning.py
@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--render", default="colour", choices=["colour", "dot"],
                     help="the position as the frame's colour, or as a 4-px dot")
     ap.add_argument("--world-model-steps", type=int, default=400)
+    ap.add_argument("--dot", type=int, default=4, help="--render dot: the dot's side (px)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
@@ -33,13 +34,13 @@ def main() -> None:
                 t0 = time.monotonic()
                 r = run_point_lab(f"{tmp}/{planner}{seed}", planner=planner, seed=seed,
                                   trials=args.trials, head=args.head, render=args.render,
-                                  world_model_steps=args.world_model_steps)
+                                  world_model_steps=args.world_model_steps, dot=args.dot)
                 print(f"seed {seed} {planner:6s}: stages {r.successes} / {r.trials}, key presses "
                       f"yes/no {r.key_presses[0]}/{r.key_presses[1]}, "
                       f"{time.monotonic() - t0:.1f} s", flush=True)
     print("rerun: PYTHONPATH=. .venv/bin/python benchmarks/bench_point_lab.py --seeds",
           *args.seeds, "--head", args.head, "--render", args.render,
-          "--world-model-steps", args.world_model_steps)
+          "--world-model-steps", args.world_model_steps, "--dot", args.dot)
 
 
 if __name__ == "__main__":

@@ -35,17 +35,17 @@ IMAGE_SIZE = 32
 STAGE_ENDS = (0.05, 0.3, 0.6)  # the start (stage 0) and the two stage goals
 
 
-def point_lab_world(render: str = "colour") -> PointWorld:
+def point_lab_world(render: str = "colour", dot: int = 4) -> PointWorld:
     """Two stages 0.3 apart from the start, 4 cm radius, 4 cm a step, a little noise;
-    ``render="dot"`` shows the position as a 4-px dot instead of the frame's colour."""
+    ``render="dot"`` shows the position as a ``dot``-px dot instead of the frame's colour."""
     return PointWorld(centers=STAGE_ENDS[1:], radius=0.04, start=STAGE_ENDS[0], gain=0.04,
-                      image_size=IMAGE_SIZE, noise=0.005, render=render)
+                      image_size=IMAGE_SIZE, noise=0.005, render=render, dot=dot)
 
 
 def point_lab_dataset(episodes: int = 40, steps: int = 20, seed: int = 0,
-                      render: str = "colour") -> FrameDataset:
+                      render: str = "colour", dot: int = 4) -> FrameDataset:
     """Random-action episodes from random positions: the robot's random data."""
-    world, rng = point_lab_world(render), np.random.default_rng(seed)
+    world, rng = point_lab_world(render, dot), np.random.default_rng(seed)
     frames = []
     for ep in range(episodes):
         world.reset(seed=ep)
@@ -82,14 +82,14 @@ class PointLabResult:
 
 def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, trials: int = 20,
                   head: str = "mlp", render: str = "colour",
-                  world_model_steps: int = 400) -> PointLabResult:
+                  world_model_steps: int = 400, dot: int = 4) -> PointLabResult:
     """Train the world model and C_0..C_2, run Algorithm 1, evaluate ``trials`` trials on
     seeds 1000+ (about 10 s on 2 cores); ``planner="random"`` swaps only the planner."""
     if planner not in ("cem", "random"):
         raise ValueError(f"planner must be 'cem' or 'random', got {planner!r}")
     out = Path(out_dir)
     torch.manual_seed(seed)
-    data = point_lab_dataset(seed=seed, render=render)
+    data = point_lab_dataset(seed=seed, render=render, dot=dot)
     world_model = WorldModel(latent_dim=4, action_dim=4, image_size=IMAGE_SIZE, channels=8,
                              dynamics_hidden=[64, 64])
     train_cfg = {"steps": world_model_steps, "batch_size": 16, "seq_len": 8, "pictures": False,
@@ -98,7 +98,7 @@ def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, tria
     model = LatentModel(world_model, train_cfg, out / "train")
     classifiers = StageClassifiers(num_stages=2, latent_dim=4, head=head, hidden=[16],
                                    steps=300, seed=seed)
-    world = point_lab_world(render)
+    world = point_lab_world(render, dot)
     for stage, x in enumerate(STAGE_ENDS):  # "instruction images": frames at the stage ends
         classifiers.add_positives(stage, torch.stack(
             [world.set_position(x + d)[0] for d in np.linspace(-0.01, 0.01, 5)]))
@@ -114,10 +114,10 @@ def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, tria
     else:
         search = RandomPlanner(seed=seed)
     plan = LatentPlanner(search)
-    with StageWiseTrainer(point_lab_world(render), model, classifiers, plan, SimOracle(), algo,
+    with StageWiseTrainer(point_lab_world(render, dot), model, classifiers, plan, SimOracle(), algo,
                           out / "train", initial_data=data.frames.to_tensordict()) as trainer:
         training = trainer.run()
-    result = evaluate(point_lab_world(render), model, classifiers, plan, algo, out / "eval",
+    result = evaluate(point_lab_world(render, dot), model, classifiers, plan, algo, out / "eval",
                       training=training, task="point_lab")
     return PointLabResult(list(result.successes), trials,
                           (int(training.get("queries_success", 0)),
