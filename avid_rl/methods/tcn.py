@@ -42,6 +42,7 @@ from avid_rl.methods.common import (
     require_dataset,
     to_net,
 )
+from avid_rl.world_model.classifiers import encode_in_batches
 
 # the frame keys the world model needs; privileged state is dropped so online frames fit
 STORED_KEYS = (keys.PIXELS, keys.ACTION, keys.EPISODE, keys.STEP, keys.STAGE, keys.INSTRUCTION)
@@ -261,8 +262,8 @@ class TCNRunner(MethodRunner):
         gen = torch.Generator().manual_seed(seed)
         n = min(self.amortize_frames, pixels.shape[0])
         pick = torch.randperm(pixels.shape[0], generator=gen)[:n]
+        z = encode_in_batches(lambda px: model.encode(px)[0], pixels[pick])
         with torch.no_grad():
-            z = torch.cat([model.encode(pixels[pick[i:i + 256]])[0] for i in range(0, n, 256)])
             ahead, zk = [], z
             for _ in range(4):
                 zk = model.transition(zk, torch.rand(n, model.action_dim, generator=gen) * 2 - 1)

@@ -113,6 +113,33 @@ def save_instruction_figure(frames: TensorDictBase, translate: Callable,
     return path
 
 
+SelectFrames = Callable[[int, torch.Tensor, dict[int, int]], torch.Tensor]
+"""(stage, the demo's steps ``t``, {stage: its instruction step}) -> bool mask over ``t``."""
+
+
+def _translated_demo_frames(frames: TensorDictBase, translate: Callable,
+                            select: SelectFrames) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [m_i, H, W, 3]}``: per demo and marked stage ``i``, the frames ``select``
+    picks, translated; each frame is translated once even when several stages pick it."""
+    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
+    picks: dict[int, list[torch.Tensor]] = {}
+    for ep in torch.unique(episode).tolist():
+        idx = torch.nonzero(episode == ep).flatten()
+        t = step[idx] if step is not None else torch.arange(idx.numel())
+        marks = {int(instr[j]): int(t[k]) for k, j in enumerate(idx.tolist()) if instr[j] >= 0}
+        for stage in marks:
+            sel = select(stage, t, marks)
+            if sel.any():
+                picks.setdefault(stage, []).append(idx[sel])
+    if not picks:
+        return {}
+    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
+    translated = apply_translator(translate, frames[chosen].to_tensordict())
+    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
+            for s in sorted(picks)}
+
+
 def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
                    ) -> dict[int, torch.Tensor]:
     """``{i: uint8 [m_i, H, W, 3]}``: translated demo frames on which stage ``i`` is *not*
@@ -126,26 +153,13 @@ def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
     _check_frames(frames)
     if margin < 0:
         raise ValueError(f"margin must be >= 0, got {margin}")
-    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
-    step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
-    picks: dict[int, list[torch.Tensor]] = {}
-    for ep in torch.unique(episode).tolist():
-        idx = torch.nonzero(episode == ep).flatten()
-        t = step[idx] if step is not None else torch.arange(idx.numel())
-        marks = {int(instr[j]): int(t[k]) for k, j in enumerate(idx.tolist()) if instr[j] >= 0}
-        for stage, t_stage in marks.items():
-            if stage == 0:
-                sel = t >= marks.get(1, t_stage + 1)
-            else:
-                sel = t <= t_stage - margin
-            if sel.any():
-                picks.setdefault(stage, []).append(idx[sel])
-    if not picks:
-        return {}
-    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
-    translated = apply_translator(translate, frames[chosen].to_tensordict())
-    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
-            for s in sorted(picks)}
+
+    def select(stage: int, t: torch.Tensor, marks: dict[int, int]) -> torch.Tensor:
+        if stage == 0:
+            return t >= marks.get(1, marks[0] + 1)
+        return t <= marks[stage] - margin
+
+    return _translated_demo_frames(frames, translate, select)
 
 
 def approach_positives(frames: TensorDictBase, translate: Callable, window: int
@@ -160,20 +174,12 @@ def approach_positives(frames: TensorDictBase, translate: Callable, window: int
     _check_frames(frames)
     if window < 0:
         raise ValueError(f"window must be >= 0, got {window}")
-    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
-    step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
-    picks: dict[int, list[torch.Tensor]] = {}
-    for ep in torch.unique(episode).tolist() if window else []:
-        idx = torch.nonzero(episode == ep).flatten()
-        t = step[idx] if step is not None else torch.arange(idx.numel())
-        marks = {int(instr[j]): int(t[k]) for k, j in enumerate(idx.tolist()) if instr[j] >= 1}
-        for stage, t_stage in marks.items():
-            sel = (t >= t_stage - window) & (t < t_stage)
-            if sel.any():
-                picks.setdefault(stage, []).append(idx[sel])
-    if not picks:
+    if window == 0:
         return {}
-    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
-    translated = apply_translator(translate, frames[chosen].to_tensordict())
-    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
-            for s in sorted(picks)}
+
+    def select(stage: int, t: torch.Tensor, marks: dict[int, int]) -> torch.Tensor:
+        if stage == 0:
+            return torch.zeros_like(t, dtype=torch.bool)
+        return (t >= marks[stage] - window) & (t < marks[stage])
+
+    return _translated_demo_frames(frames, translate, select)
