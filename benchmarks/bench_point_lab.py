@@ -27,20 +27,26 @@ def main() -> None:
                     help="the position as the frame's colour, or as a 4-px dot")
     ap.add_argument("--world-model-steps", type=int, default=400)
     ap.add_argument("--dot", type=int, default=4, help="--render dot: the dot's side (px)")
+    ap.add_argument("--foreground-weight", type=float, default=0.0,
+                    help="world_model.train.foreground_weight (0 = the paper's ELBO)")
+    ap.add_argument("--skip-random", action="store_true", help="AVID rows only")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
-            for planner in ("cem", "random"):
+            for planner in ("cem",) if args.skip_random else ("cem", "random"):
                 t0 = time.monotonic()
                 r = run_point_lab(f"{tmp}/{planner}{seed}", planner=planner, seed=seed,
                                   trials=args.trials, head=args.head, render=args.render,
-                                  world_model_steps=args.world_model_steps, dot=args.dot)
+                                  world_model_steps=args.world_model_steps, dot=args.dot,
+                                  foreground_weight=args.foreground_weight)
                 print(f"seed {seed} {planner:6s}: stages {r.successes} / {r.trials}, key presses "
                       f"yes/no {r.key_presses[0]}/{r.key_presses[1]}, "
                       f"{time.monotonic() - t0:.1f} s", flush=True)
     print("rerun: PYTHONPATH=. .venv/bin/python benchmarks/bench_point_lab.py --seeds",
           *args.seeds, "--head", args.head, "--render", args.render,
-          "--world-model-steps", args.world_model_steps, "--dot", args.dot)
+          "--world-model-steps", args.world_model_steps, "--dot", args.dot,
+          "--foreground-weight", args.foreground_weight, *(["--skip-random"] if args.skip_random
+                                                            else []))
 
 
 if __name__ == "__main__":

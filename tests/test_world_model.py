@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,8 @@ from avid_rl.world_model import (
     precision_recall,
     train_world_model,
 )
+from avid_rl.world_model.loss import median_frame
+from avid_rl.world_model.model import pixels_to_float
 from avid_rl.world_model.train import sample_sequences
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -346,3 +349,39 @@ def test_overshoot_trains_only_the_mean_dynamics(squares) -> None:
     assert "loss_overshoot" not in WorldModelLoss(m)(seqs).keys()  # off: the paper's ELBO
     with pytest.raises(ValueError, match="overshoot"):
         WorldModelLoss(m, overshoot=-1.0)
+
+
+def test_foreground_weight_counts_only_the_pixels_unlike_the_background(squares) -> None:
+    pixels = squares.frames.get("pixels")
+    background = median_frame(pixels)
+    # the square moves between frames, so the median is the empty scene, not a square
+    assert background.shape == (3, 32, 32)
+    assert float((background - pixels_to_float(pixels[0])).abs().amax(0).gt(0.1).float().mean()
+                 ) > 0  # the first frame's square is foreground
+    assert float(background.std()) < float(pixels_to_float(pixels[0]).std())
+    torch.manual_seed(0)
+    m = WorldModel(**SMALL)
+    seqs = sample_sequences(squares.sequence_buffer(4, 16), 4, 4)
+    torch.manual_seed(1)
+    plain = WorldModelLoss(m)(seqs)
+    torch.manual_seed(1)
+    weighted = WorldModelLoss(m, foreground_weight=50.0, background=background)(seqs)
+    # the same sample: only the reconstruction term grows, the reported ELBO is the paper's
+    assert float(weighted["loss_reconstruction"].detach()) > float(
+        plain["loss_reconstruction"].detach())
+    assert torch.allclose(weighted["elbo"], plain["elbo"])
+    assert torch.allclose(weighted["loss_kl_dynamics"], plain["loss_kl_dynamics"])
+    torch.manual_seed(1)
+    # a background equal to nothing in the frames (all pixels foreground) scales the error
+    # term of the reconstruction exactly by 1 + weight
+    everywhere = WorldModelLoss(m, foreground_weight=1.0, background=torch.full((3, 32, 32), 5.0)
+                                )(seqs)
+    const = 32 * 32 * 3 * (math.log(0.1) + 0.5 * math.log(2 * math.pi))
+    assert torch.allclose(everywhere["loss_reconstruction"] - const,
+                          2 * (plain["loss_reconstruction"] - const), rtol=1e-4)
+    with pytest.raises(ValueError, match="background"):
+        WorldModelLoss(m, foreground_weight=1.0)
+    with pytest.raises(ValueError, match="background must be"):
+        WorldModelLoss(m, foreground_weight=1.0, background=torch.zeros(3, 16, 16))
+    with pytest.raises(ValueError, match="foreground_weight"):
+        WorldModelLoss(m, foreground_weight=-1.0)

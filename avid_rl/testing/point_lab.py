@@ -82,7 +82,8 @@ class PointLabResult:
 
 def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, trials: int = 20,
                   head: str = "mlp", render: str = "colour",
-                  world_model_steps: int = 400, dot: int = 4) -> PointLabResult:
+                  world_model_steps: int = 400, dot: int = 4,
+                  foreground_weight: float = 0.0) -> PointLabResult:
     """Train the world model and C_0..C_2, run Algorithm 1, evaluate ``trials`` trials on
     seeds 1000+ (about 10 s on 2 cores); ``planner="random"`` swaps only the planner."""
     if planner not in ("cem", "random"):
@@ -93,7 +94,8 @@ def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, tria
     world_model = WorldModel(latent_dim=4, action_dim=4, image_size=IMAGE_SIZE, channels=8,
                              dynamics_hidden=[64, 64])
     train_cfg = {"steps": world_model_steps, "batch_size": 16, "seq_len": 8, "pictures": False,
-                 "seed": seed, "resume": False, "log_every": 50, "checkpoint_every": 1000}
+                 "seed": seed, "resume": False, "log_every": 50, "checkpoint_every": 1000,
+                 "foreground_weight": foreground_weight}
     train_world_model(world_model, data, train_cfg, out / "world_model")
     model = LatentModel(world_model, train_cfg, out / "train")
     classifiers = StageClassifiers(num_stages=2, latent_dim=4, head=head, hidden=[16],

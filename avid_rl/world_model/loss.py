@@ -18,6 +18,12 @@ predicting ``a_t`` from the sampled ``(s_t, s_{t+1})``, in nats per frame per un
 squared action error. Its gradient reaches the encoder, so the latent keeps what the
 robot's own actions change even where the change is a few pixels (the grip); it uses only
 the robot's actions, never the simulator's state.
+``foreground_weight`` (0 by default) multiplies the squared error of every pixel that differs
+from a fixed ``background`` frame (the per-pixel median of the training frames, see
+:func:`median_frame`) by more than ``FOREGROUND_THRESHOLD`` in any channel by
+``1 + foreground_weight``: a per-pixel likelihood precision. A gripper of a few pixels adds
+little to the plain pixel loss, so the latent learns where it is late or not at all; the
+weight makes what moves or varies between episodes (arm, cup) count, from pixels only.
 
 All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
 """
@@ -41,6 +47,21 @@ from avid_rl.world_model.model import (
     pixels_to_float,
 )
 
+FOREGROUND_THRESHOLD = 0.1  # in [0, 1] pixel units, max over channels
+
+
+@torch.no_grad()
+def median_frame(pixels: torch.Tensor, max_frames: int = 2048) -> torch.Tensor:
+    """Per-pixel median of up to ``max_frames`` evenly spaced uint8 frames ``[N, H, W, 3]``.
+
+    Returns float ``[3, H, W]`` in [0, 1]: the static scene, the background of
+    ``foreground_weight``.
+    """
+    if pixels.ndim != 4 or pixels.shape[0] == 0:
+        raise ValueError(f"need frames [N, H, W, 3] with N >= 1, got {tuple(pixels.shape)}")
+    idx = torch.linspace(0, pixels.shape[0] - 1, min(max_frames, pixels.shape[0])).long()
+    return pixels_to_float(pixels[idx]).median(0).values
+
 
 def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor,
                 scale_p: torch.Tensor) -> torch.Tensor:
@@ -60,8 +81,20 @@ class WorldModelLoss(LossModule):
 
     def __init__(self, model: WorldModel, obs_std: float = 0.1, free_nats: float = 0.0,
                  kl_balance: float | None = None, kl_scale: float = 1.0,
-                 overshoot: float = 0.0, inverse_dynamics: float = 0.0) -> None:
+                 overshoot: float = 0.0, inverse_dynamics: float = 0.0,
+                 foreground_weight: float = 0.0, background: torch.Tensor | None = None
+                 ) -> None:
         super().__init__()
+        if foreground_weight < 0:
+            raise ValueError(f"foreground_weight must be >= 0, got {foreground_weight}")
+        if foreground_weight > 0:
+            if background is None:
+                raise ValueError("foreground_weight > 0 needs a background frame [3, H, W]")
+            if background.shape != (3, model.image_size, model.image_size):
+                raise ValueError(f"background must be [3, {model.image_size}, "
+                                 f"{model.image_size}], got {tuple(background.shape)}")
+            self.register_buffer("background", background.float())
+        self.foreground_weight = float(foreground_weight)
         if inverse_dynamics < 0:
             raise ValueError(f"inverse_dynamics must be >= 0, got {inverse_dynamics}")
         if inverse_dynamics > 0 and model.inverse_net is None:
@@ -101,6 +134,13 @@ class WorldModelLoss(LossModule):
         n_pix = sq[0, 0].numel()
         log_lik = (-0.5 * sq.flatten(2).sum(-1) / self.obs_std**2
                    - n_pix * (math.log(self.obs_std) + 0.5 * math.log(2 * math.pi)))  # [B, T]
+        if self.foreground_weight > 0:
+            fg = ((target - self.background).abs().amax(-3, keepdim=True)
+                  > FOREGROUND_THRESHOLD).to(sq.dtype)  # [B, T, 1, H, W]
+            extra = self.foreground_weight * (fg * sq).flatten(2).sum(-1)
+            loss_log_lik = log_lik - 0.5 * extra / self.obs_std**2
+        else:
+            loss_log_lik = log_lik
 
         kl_init = gaussian_kl(loc[:, 0], scale[:, 0], torch.zeros_like(loc[:, 0]),
                               torch.ones_like(scale[:, 0]))  # [B]
@@ -120,7 +160,7 @@ class WorldModelLoss(LossModule):
             kl_post = gaussian_kl(q_loc, q_scale, p_loc.detach(), p_scale.detach())
             kl_dyn_loss = a * self._free(kl_prior) + (1 - a) * self._free(kl_post)
 
-        loss_rec = -log_lik.sum(1).mean() / T
+        loss_rec = -loss_log_lik.sum(1).mean() / T
         loss_kl_init = self.kl_scale * self._free(kl_init).mean() / T
         loss_kl_dyn = self.kl_scale * kl_dyn_loss.sum(1).mean() / T
         elbo = (log_lik.sum(1) - kl_init - kl_dyn.sum(1)).mean() / T

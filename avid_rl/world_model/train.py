@@ -28,13 +28,13 @@ from tqdm.auto import tqdm  # noqa: E402
 from avid_rl import keys  # noqa: E402
 from avid_rl.data.storage import FrameDataset, check_writable  # noqa: E402
 from avid_rl.files import CHECKPOINT, save_checkpoint, save_figure
-from avid_rl.world_model.loss import WorldModelLoss  # noqa: E402
+from avid_rl.world_model.loss import WorldModelLoss, median_frame  # noqa: E402
 from avid_rl.world_model.model import WorldModel  # noqa: E402
 
 DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, overshoot=0.0,
-    inverse_dynamics=0.0, log_every=10,
+    inverse_dynamics=0.0, foreground_weight=0.0, log_every=10,
     checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, pictures=True, seed=0,
     resume=True, device="cpu",
 )
@@ -175,7 +175,10 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     model.to(device)
     loss_fn = WorldModelLoss(model, obs_std=c["obs_std"], free_nats=c["free_nats"],
                              overshoot=c["overshoot"], inverse_dynamics=c["inverse_dynamics"],
-                             kl_balance=c["kl_balance"], kl_scale=c["kl_scale"])
+                             kl_balance=c["kl_balance"], kl_scale=c["kl_scale"],
+                             foreground_weight=c["foreground_weight"],
+                             background=(median_frame(dataset.frames.get(keys.PIXELS))
+                                         if c["foreground_weight"] > 0 else None)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=c["lr"], weight_decay=c["weight_decay"])
     gen = torch.Generator().manual_seed(int(c["seed"]))
     torch.manual_seed(int(c["seed"]))

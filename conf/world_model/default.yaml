@@ -29,6 +29,8 @@ train:
                                # ELBO; measured: benchmarks/bench_square_lab.py, docs/diagnose.md)
   inverse_dynamics: 0.0        # weight of the inverse head's action error (0 = the paper's
                                # ELBO; > 0 needs build.inverse_head=true)
+  foreground_weight: 0.0       # extra weight of pixels unlike the data's median frame (0 = the
+                               # paper's ELBO; measured: docs/diagnose.md)
   log_every: 10
   checkpoint_every: 200
   image_every: 500
