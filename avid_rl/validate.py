@@ -76,6 +76,7 @@ def validate_config(cfg: DictConfig) -> None:
                                            busy=0.0))
     model = _check("world_model.build", lambda: build_world_model(cfg))
     _check("classifier.build", lambda: build_classifiers(cfg))
+    _check("classifier.train", lambda: _classifier_train(cfg))
     _check("planner", lambda: build_planner(cfg, model))
     _check("algorithm", lambda: algorithm_cfg(cfg))
     if OmegaConf.select(cfg, "oracle._target_", default="").endswith("KeyboardOracle"):
@@ -93,6 +94,15 @@ def validate_config(cfg: DictConfig) -> None:
         from avid_rl.loggers import check_logger
 
         _check("logger", lambda: check_logger(cfg.logger))
+
+
+def _classifier_train(cfg: DictConfig) -> None:
+    window = int(OmegaConf.select(cfg, "classifier.train.approach_positives", default=0))
+    decay = float(OmegaConf.select(cfg, "classifier.train.approach_decay", default=1.0))
+    if window < 0:
+        raise ValueError(f"approach_positives={window}: must be >= 0 (0 = off)")
+    if not 0.0 < decay <= 1.0:
+        raise ValueError(f"approach_decay={decay}: must be in (0, 1] (1 = hard positives)")
 
 
 def _translator(cfg: DictConfig) -> Any:

@@ -22,7 +22,11 @@ never from the evaluation seeds.
    cup is held; with ``--trace`` the path and C. ``--reward action_embedding`` plans on
    the distance to the instruction images in an embedding g learned from the robot's own
    actions (g(z_{t+1}) - g(z_t) ~ a_t), no classifier and no simulator state.
-4. **Steer**: the same CEM on the densest reward the latent can give, -|probe(z) - goal
+4. **Slope** (needs no simulation): over the held-out robot frames (random data and
+   scripted demos), the Spearman correlation of ``log C_goal`` with ``-|tcp - goal point|``,
+   on all frames and on those within 15 cm of the point, and the median ``log C_goal`` per
+   distance band: whether the reward says "closer" before the goal is reached.
+5. **Steer**: the same CEM on the densest reward the latent can give, -|probe(z) - goal
    point| with the tcp probe (privileged), against the random planner: whether the world
    model can be steered to a point at all, apart from any classifier.
 
@@ -160,7 +164,7 @@ def main() -> None:
                              "or (mpc only) the distance to the instruction images in an "
                              "embedding learned from the robot's actions")
     parser.add_argument("--skip", nargs="*", default=[],
-                        choices=["probe", "landscape", "mpc", "steer"])
+                        choices=["probe", "landscape", "slope", "mpc", "steer"])
     parser.add_argument("--steer-to", default="cup", choices=["cup", "button"],
                         help="steer: 5.5 cm above the cup's bottom, or 2 cm above the button")
     parser.add_argument("--pixel-probe-steps", type=int, default=0,
@@ -232,6 +236,25 @@ def main() -> None:
             print(f"supervised conv encoder on pixels ({args.pixel_probe_steps} steps), held-out "
                   f"R^2:", out["pixel_probe_r2"], flush=True)
 
+    point = GOAL_POINTS.get((cfg.task.name, args.goal))
+    if "slope" not in args.skip and point is not None and args.reward != "action_embedding":
+        with torch.no_grad():
+            score = clf.log_prob(enc(held.get(keys.PIXELS)), args.goal)
+        dist = (held.get((keys.STATE, "ee_pos")).float()
+                - goal_point(held.get(keys.STATE), point)).norm(dim=-1)
+        near = dist < 0.15
+        bands = [0.0, 0.02, 0.05, 0.10, 0.20, 9.0]
+        profile = {f"{lo * 100:.0f}-{hi * 100:.0f}cm" if hi < 9 else f">{lo * 100:.0f}cm":
+                   (round(float(score[(dist >= lo) & (dist < hi)].median()), 2),
+                    int(((dist >= lo) & (dist < hi)).sum()))
+                   for lo, hi in zip(bands[:-1], bands[1:], strict=True)
+                   if bool(((dist >= lo) & (dist < hi)).any())}
+        out["slope"] = {"spearman_all": round(spearman(score, -dist), 3),
+                        "spearman_within_15cm": round(spearman(score[near], -dist[near]), 3),
+                        "median_log_c_by_distance": profile}
+        print(f"slope of log C_{args.goal} towards the goal point on {len(held)} held-out frames:",
+              out["slope"], flush=True)
+
     env = SimRobot(make_env(cfg, "robot", setting=args.setting, seed=int(cfg.seed) + 1))
     if "landscape" not in args.skip:
         grid = [torch.tensor([dx, dy, dz, -1.0])
@@ -281,7 +304,6 @@ def main() -> None:
 
             def reward(latents: torch.Tensor) -> torch.Tensor:
                 return -(embed(latents) - goal_embedding).norm(dim=-1)
-        point = GOAL_POINTS.get((cfg.task.name, args.goal))
         runs = []
         for i in range(args.starts):
             px, st = env.reset(seed=TUNING_SEED + i)

@@ -165,6 +165,24 @@ def test_bad_arguments_are_named() -> None:
         LatentCEM(m, lambda z: z.sum(-1), matmul_dtype="bfloat16")  # no fused path
 
 
+def test_per_dimension_action_bounds_hold_every_planned_action() -> None:
+    """planner.action_high=[1, 1, 1, -0.9]: a dimension can be pinned (the gripper kept
+    open) even where the reward would pull it elsewhere; the random planner obeys too."""
+    high = [1.0, 1.0, 1.0, -0.9]
+    cem = LatentCEM(linear_world_model(), quadratic_reward(GAIN * torch.ones(A)), action_dim=A,
+                    horizon=3, num_candidates=200, num_elites=20, iterations=5,
+                    action_high=OmegaConf.create(high), seed=0)
+    plan = cem.plan(torch.zeros(2, D))
+    assert plan[..., 3].max() <= -0.9 and plan[..., 3].min() >= -1.0
+    assert plan[:, 0, :3].min() > 0.6  # the free dimensions still go to the optimum (1)
+    rnd = RandomPlanner(action_dim=A, horizon=4, action_high=high, seed=0).plan(torch.zeros(50, D))
+    assert rnd[..., 3].max() <= -0.9 and rnd[..., :3].max() > 0.9
+    with pytest.raises(ValueError, match="action_high must be a number or 4 numbers"):
+        LatentCEM(LinearDynamics(), lambda z: z.sum(-1), action_high=[1.0, 1.0])
+    with pytest.raises(ValueError, match="every dimension"):
+        RandomPlanner(action_low=[-1.0, -1.0, -1.0, 0.0], action_high=high)
+
+
 def test_torchrl_cem_reference_finds_the_optimum() -> None:
     torch.manual_seed(0)
     ref = TorchRLCEM(linear_world_model(), quadratic_reward(GOAL), action_dim=A, horizon=3,

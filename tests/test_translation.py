@@ -369,3 +369,12 @@ def test_approach_positives_are_the_frames_just_before_each_instruction_frame() 
     assert approach_positives(frames, IdentityTranslator(), window=0) == {}
     with pytest.raises(ValueError, match="window"):
         approach_positives(frames, IdentityTranslator(), window=-1)
+    # their soft labels, same order: decay**k for the frame k steps before the instruction
+    from avid_rl.translation import approach_targets
+
+    soft = approach_targets(frames, window=2, decay=0.5)
+    assert soft[1].tolist() == [0.25, 0.5, 0.25, 0.5] and list(soft) == [1]
+    assert approach_targets(frames, window=2, decay=1.0)[1].eq(1).all()
+    assert approach_targets(frames, window=0, decay=0.5) == {}
+    with pytest.raises(ValueError, match="decay"):
+        approach_targets(frames, window=2, decay=0.0)

@@ -223,6 +223,39 @@ def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
 
 
 
+@pytest.mark.parametrize("head", ["mlp", "quadratic"])
+def test_soft_labelled_positives_teach_a_graded_score(head: str, tmp_path: Path) -> None:
+    """classifier.train.approach_decay: positives with targets below 1 (frames of the demo's
+    approach) get a C between the goal's and the negatives', in the order of their targets,
+    and their targets survive a checkpoint."""
+    g = torch.Generator().manual_seed(0)
+    D = 2
+    at = torch.tensor([[2.0, 0.0], [1.0, 0.0], [0.5, 0.0]])  # goal, then two approach points
+
+    def around(x: torch.Tensor, n: int) -> torch.Tensor:
+        return x + 0.05 * torch.randn(n, D, generator=g)
+
+    c = StageClassifiers(num_stages=1, latent_dim=D, hidden=[16], steps=1500, seed=0, head=head)
+    c.add_positives(1, around(at[0], 10))
+    c.add_positives(1, torch.cat([around(at[1], 10), around(at[2], 10)]),
+                    torch.tensor([0.5] * 10 + [0.1] * 10))
+    c.set_background(around(torch.tensor([-1.0, 0.0]), 200))
+    c.fit()
+    with torch.no_grad():
+        p, far = c.prob(at, 1), float(c.prob(torch.tensor([-1.0, 0.0]), 1))
+    assert p[0] > p[1] > p[2] > far, p
+    assert p[0] > 0.8 and 0.2 < p[1] < 0.8 and p[2] < 0.4, p  # taught 1, 0.5 and 0.1
+    torch.save(c.state_dict(), tmp_path / "c.pt")
+    c2 = StageClassifiers(num_stages=1, latent_dim=D, hidden=[16], head=head)
+    c2.load_state_dict(torch.load(tmp_path / "c.pt", weights_only=True))
+    assert torch.equal(c2.positive_targets[1], c.positive_targets[1])
+    assert c2.positive_targets[1][:10].eq(1).all()  # instruction images stay hard positives
+    with pytest.raises(ValueError, match="targets"):
+        c.add_positives(1, at[:2], torch.tensor([0.5]))
+    with pytest.raises(ValueError, match=r"\(0, 1\]"):
+        c.add_positives(1, at[:1], torch.tensor([0.0]))
+
+
 def test_quadratic_head_scores_fall_off_away_from_the_goal() -> None:
     """head=quadratic: separates like the MLP, and log C only falls along any ray leaving
     the goal's centre (the planner cannot find a far-away region that scores high)."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -66,6 +66,25 @@ class LatentPlannerBase(TensorDictModuleBase):
         action = self.act(latent.reshape(-1, latent.shape[-1]))
         tensordict.set(self.out_keys[0], action.reshape(*batch, self.action_dim))
         return tensordict
+
+
+def action_bounds(action_low: float | Sequence[float], action_high: float | Sequence[float],
+                  action_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Box bounds as float ``[A]`` tensors, from scalars (every dimension) or per-dimension
+    lists (e.g. ``planner.action_high=[1,1,1,-0.9]`` keeps the gripper open)."""
+    out = []
+    for name, value in (("action_low", action_low), ("action_high", action_high)):
+        t = torch.as_tensor(list(value) if isinstance(value, Sequence) else value,
+                            dtype=torch.float32)
+        if t.ndim > 1 or (t.ndim == 1 and t.numel() != action_dim):
+            raise ValueError(f"{name} must be a number or {action_dim} numbers, got "
+                             f"{list(value) if isinstance(value, Sequence) else value}")
+        out.append(t.expand(action_dim).clone())
+    low, high = out
+    if not bool((low < high).all()):
+        raise ValueError(f"need action_low < action_high in every dimension, got "
+                         f"{low.tolist()}, {high.tolist()}")
+    return low, high
 
 
 def check_cem_sizes(horizon: int, num_candidates: int, num_elites: int, iterations: int,

@@ -14,12 +14,20 @@ wraps the rollout in ``torch.compile`` (off by default: compile time dominates s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from avid_rl import keys
-from avid_rl.planners.base import DoneFn, LatentPlannerBase, RewardFn, check_cem_sizes
+from avid_rl.planners.base import (
+    DoneFn,
+    LatentPlannerBase,
+    RewardFn,
+    action_bounds,
+    check_cem_sizes,
+)
 
 
 def _relu_(x: torch.Tensor) -> torch.Tensor:
@@ -89,7 +97,8 @@ class LatentCEM(LatentPlannerBase):
         done_fn: optional ``latents [..., D] -> bool [...]``; rewards after the first
             predicted done are masked (the done step's own reward is kept).
         keep_mean: candidate 0 is the current mean (never lose the incumbent).
-        action_low, action_high: box bounds, samples are clamped to them.
+        action_low, action_high: box bounds, samples are clamped to them: numbers, or one
+            number per action dimension.
         fused: run a WorldModel's mean MLP through the fused, preallocated path.
         matmul_dtype: ``"float32"`` (exact), ``"bfloat16"`` (dynamics MLP in bf16; several
             times faster on CPUs with AMX / avx512_bf16 and on GPUs, latents kept float32)
@@ -103,14 +112,14 @@ class LatentCEM(LatentPlannerBase):
                  iterations: int = 5, init_std: float = 1.0, min_std: float = 0.05,
                  warm_start: bool = True, reward_on: str = "all", action_repeat: int = 1,
                  done_fn: DoneFn | None = None, keep_mean: bool = True,
-                 action_low: float = -1.0, action_high: float = 1.0, in_key: str = keys.LATENT,
+                 action_low: float | Sequence[float] = -1.0,
+                 action_high: float | Sequence[float] = 1.0, in_key: str = keys.LATENT,
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
                  compile: bool = False, seed: int | None = None) -> None:
         super().__init__(model, action_dim, in_key, out_key)
         check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
                         reward_on)
-        if not action_low < action_high:
-            raise ValueError(f"need action_low < action_high, got {action_low}, {action_high}")
+        self.action_low, self.action_high = action_bounds(action_low, action_high, action_dim)
         if min_std < 0 or init_std <= 0:
             raise ValueError(f"need init_std > 0 and min_std >= 0, got {init_std}, {min_std}")
         self.reward_fn, self.done_fn = reward_fn, done_fn
@@ -119,7 +128,6 @@ class LatentCEM(LatentPlannerBase):
         self.iterations, self.action_repeat = int(iterations), int(action_repeat)
         self.init_std, self.min_std = float(init_std), float(min_std)
         self.warm_start, self.reward_on, self.keep_mean = bool(warm_start), reward_on, keep_mean
-        self.action_low, self.action_high = float(action_low), float(action_high)
         if matmul_dtype not in ("float32", "bfloat16", "auto"):
             raise ValueError("matmul_dtype must be float32, bfloat16 or auto, "
                              f"got {matmul_dtype!r}")
@@ -289,6 +297,7 @@ class LatentCEM(LatentPlannerBase):
         actions = self._buf("actions", (B, N, H, A), latent)
         latents = self._buf("latents", (L, B * N, D), latent)
         z0 = latent.unsqueeze(1).expand(B, N, D).reshape(B * N, D)
+        low, high = self.action_low.to(latent), self.action_high.to(latent)
         wts = self._weights(self._matmul_dtype(latent)) if self.fused else None
         if latent.device.type != "cpu" and self.generator.device != latent.device:
             seed = self.generator.initial_seed()
@@ -298,14 +307,14 @@ class LatentCEM(LatentPlannerBase):
             torch.addcmul(mean.unsqueeze(1), std.unsqueeze(1), noise, out=actions)
             if self.keep_mean:
                 actions[:, 0] = mean
-            actions.clamp_(self.action_low, self.action_high)
+            actions.clamp_(low, high)
             self._rollout_fn(z0, actions.view(B * N, H, A), latents, wts)
             scores = self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3))
             elite_idx = scores.topk(K, dim=1).indices  # [B, K]
             elites = actions.gather(1, elite_idx[:, :, None, None].expand(B, K, H, A))
             mean = elites.mean(1)
             std = elites.std(1).clamp_(min=self.min_std)
-        plan = mean.clamp(self.action_low, self.action_high)
+        plan = mean.clamp(low, high)
         self._prev_plan = plan.clone()
         self.last_plan = plan
         return plan

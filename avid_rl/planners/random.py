@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
 from avid_rl import keys
-from avid_rl.planners.base import LatentPlannerBase, RewardFn
+from avid_rl.planners.base import LatentPlannerBase, RewardFn, action_bounds
 
 
 class RandomPlanner(LatentPlannerBase):
@@ -17,16 +19,16 @@ class RandomPlanner(LatentPlannerBase):
     """
 
     def __init__(self, model: nn.Module | None = None, reward_fn: RewardFn | None = None,
-                 action_dim: int = 4, horizon: int = 1, action_low: float = -1.0,
-                 action_high: float = 1.0, in_key: str = keys.LATENT, out_key: str = keys.ACTION,
-                 seed: int | None = None) -> None:
+                 action_dim: int = 4, horizon: int = 1,
+                 action_low: float | Sequence[float] = -1.0,
+                 action_high: float | Sequence[float] = 1.0, in_key: str = keys.LATENT,
+                 out_key: str = keys.ACTION, seed: int | None = None) -> None:
         super().__init__(model, action_dim, in_key, out_key)
-        if not action_low < action_high:
-            raise ValueError(f"need action_low < action_high, got {action_low}, {action_high}")
+        low, high = action_bounds(action_low, action_high, action_dim)
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.reward_fn = reward_fn
-        self.horizon, self.action_low, self.action_high = int(horizon), action_low, action_high
+        self.horizon, self.action_low, self.action_high = int(horizon), low, high
         self.generator = torch.Generator()
         if seed is not None:
             self.generator.manual_seed(int(seed))

@@ -264,14 +264,20 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
         margin = OmegaConf.select(cfg, "classifier.train.demo_negatives", default=None)
         window = int(OmegaConf.select(cfg, "classifier.train.approach_positives", default=0))
         if (margin is not None or window > 0) and translator is not None:
-            from avid_rl.translation import approach_positives, demo_negatives
+            from avid_rl.translation import (
+                approach_positives,
+                approach_targets,
+                demo_negatives,
+            )
 
             demos = load_dataset(data, "human_demos").frames.to_tensordict()
             if margin is not None:
                 for stage, images in demo_negatives(demos, translator, int(margin)).items():
                     classifiers.add_negatives(stage, images)
+            decay = float(OmegaConf.select(cfg, "classifier.train.approach_decay", default=1.0))
+            targets = approach_targets(demos, window, decay)
             for stage, images in approach_positives(demos, translator, window).items():
-                classifiers.add_positives(stage, images)
+                classifiers.add_positives(stage, images, targets[stage])
         robot = load_dataset(data, "robot_random").frames
         pixels = robot.get(keys.PIXELS).contiguous()
         losses = classifiers.fit(encode=lambda px: encode(world_model, px),

@@ -4,6 +4,7 @@ identity/oracle translators, instruction images and the fidelity metric."""
 from avid_rl.translation.fidelity import fidelity_report, l1_error, psnr
 from avid_rl.translation.instructions import (
     approach_positives,
+    approach_targets,
     demo_negatives,
     instruction_images,
     save_instruction_figure,
@@ -31,6 +32,7 @@ __all__ = [
     "ResnetGenerator",
     "apply_translator",
     "approach_positives",
+    "approach_targets",
     "build_translator",
     "fidelity_report",
     "demo_negatives",

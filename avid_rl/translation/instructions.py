@@ -117,13 +117,14 @@ SelectFrames = Callable[[int, torch.Tensor, dict[int, int]], torch.Tensor]
 """(stage, the demo's steps ``t``, {stage: its instruction step}) -> bool mask over ``t``."""
 
 
-def _translated_demo_frames(frames: TensorDictBase, translate: Callable,
-                            select: SelectFrames) -> dict[int, torch.Tensor]:
-    """``{i: uint8 [m_i, H, W, 3]}``: per demo and marked stage ``i``, the frames ``select``
-    picks, translated; each frame is translated once even when several stages pick it."""
+def _demo_picks(frames: TensorDictBase, select: SelectFrames
+                ) -> dict[int, tuple[torch.Tensor, torch.Tensor]]:
+    """``{i: (indices, steps_before)}``: per marked stage ``i``, the frames ``select`` picks in
+    every demo (demo by demo, in time order) and how many steps each lies before that demo's
+    stage-``i`` instruction frame."""
     instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
     step = frames.get(keys.STEP) if keys.STEP in frames.keys() else None
-    picks: dict[int, list[torch.Tensor]] = {}
+    picks: dict[int, list[tuple[torch.Tensor, torch.Tensor]]] = {}
     for ep in torch.unique(episode).tolist():
         idx = torch.nonzero(episode == ep).flatten()
         t = step[idx] if step is not None else torch.arange(idx.numel())
@@ -131,13 +132,21 @@ def _translated_demo_frames(frames: TensorDictBase, translate: Callable,
         for stage in marks:
             sel = select(stage, t, marks)
             if sel.any():
-                picks.setdefault(stage, []).append(idx[sel])
+                picks.setdefault(stage, []).append((idx[sel], marks[stage] - t[sel]))
+    return {s: (torch.cat([i for i, _ in p]), torch.cat([b for _, b in p]))
+            for s, p in sorted(picks.items())}
+
+
+def _translated_demo_frames(frames: TensorDictBase, translate: Callable,
+                            select: SelectFrames) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [m_i, H, W, 3]}``: per demo and marked stage ``i``, the frames ``select``
+    picks, translated; each frame is translated once even when several stages pick it."""
+    picks = _demo_picks(frames, select)
     if not picks:
         return {}
-    chosen = torch.unique(torch.cat([torch.cat(p) for p in picks.values()]))  # sorted
+    chosen = torch.unique(torch.cat([idx for idx, _ in picks.values()]))  # sorted
     translated = apply_translator(translate, frames[chosen].to_tensordict())
-    return {s: translated[torch.searchsorted(chosen, torch.cat(picks[s]))]
-            for s in sorted(picks)}
+    return {s: translated[torch.searchsorted(chosen, idx)] for s, (idx, _) in picks.items()}
 
 
 def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
@@ -162,6 +171,18 @@ def demo_negatives(frames: TensorDictBase, translate: Callable, margin: int = 2
     return _translated_demo_frames(frames, translate, select)
 
 
+def _approach_select(window: int) -> SelectFrames:
+    if window < 0:
+        raise ValueError(f"window must be >= 0, got {window}")
+
+    def select(stage: int, t: torch.Tensor, marks: dict[int, int]) -> torch.Tensor:
+        if stage == 0:
+            return torch.zeros_like(t, dtype=torch.bool)
+        return (t >= marks[stage] - window) & (t < marks[stage])
+
+    return select
+
+
 def approach_positives(frames: TensorDictBase, translate: Callable, window: int
                        ) -> dict[int, torch.Tensor]:
     """``{i: uint8 [m_i, H, W, 3]}``: the ``window`` translated demo frames just before each
@@ -170,16 +191,24 @@ def approach_positives(frames: TensorDictBase, translate: Callable, window: int
     The paper's C_i sees only the instruction frame itself, so its slope ends at the goal;
     the last steps of the demo's approach widen the positive region along the path that
     leads there (docs/diagnose.md). ``window=0`` gives nothing (the paper).
+    :func:`approach_targets` gives each of them its soft label.
     """
     _check_frames(frames)
-    if window < 0:
-        raise ValueError(f"window must be >= 0, got {window}")
+    select = _approach_select(window)
     if window == 0:
         return {}
-
-    def select(stage: int, t: torch.Tensor, marks: dict[int, int]) -> torch.Tensor:
-        if stage == 0:
-            return torch.zeros_like(t, dtype=torch.bool)
-        return (t >= marks[stage] - window) & (t < marks[stage])
-
     return _translated_demo_frames(frames, translate, select)
+
+
+def approach_targets(frames: TensorDictBase, window: int, decay: float
+                     ) -> dict[int, torch.Tensor]:
+    """``{i: float [m_i]}``: the soft label ``decay**k`` of each frame
+    :func:`approach_positives` returns (same order), ``k`` the steps it lies before the
+    instruction frame. ``decay=1`` labels them all 1 (hard positives); below 1, log C_i of
+    a frame is taught ``k log(decay)``, a time-to-goal along the demo's approach."""
+    _check_frames(frames)
+    if not 0.0 < decay <= 1.0:
+        raise ValueError(f"decay must be in (0, 1], got {decay}")
+    return {s: torch.tensor(decay, dtype=torch.float32) ** before.float()
+            for s, (_, before) in _demo_picks(frames, _approach_select(window)).items()
+            if window > 0}

@@ -89,6 +89,9 @@ class StageClassifiers(nn.Module):
         self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
         self.register_buffer("input_scale", torch.ones(num_stages + 1, latent_dim))
         self.positives: list[torch.Tensor | None] = [None] * (num_stages + 1)
+        # each positive's target in (0, 1]: 1 for instruction and confirmed goal images,
+        # below 1 for soft-labelled frames of the demo's approach (approach_targets)
+        self.positive_targets: list[torch.Tensor | None] = [None] * (num_stages + 1)
         self.negatives: list[torch.Tensor | None] = [None] * (num_stages + 1)
         self.background: torch.Tensor | None = None
 
@@ -129,11 +132,24 @@ class StageClassifiers(nn.Module):
     def _cat(stored: torch.Tensor | None, new: torch.Tensor) -> torch.Tensor:
         return new if stored is None else torch.cat([stored, new.to(stored.dtype)])
 
-    def add_positives(self, stage: int, images: torch.Tensor) -> None:
-        """Append positive images (instruction / confirmed goal images) for C_stage."""
+    def add_positives(self, stage: int, images: torch.Tensor,
+                      targets: torch.Tensor | None = None) -> None:
+        """Append positive images (instruction / confirmed goal images) for C_stage.
+
+        ``targets`` (float ``[N]`` in (0, 1], default all 1) are soft labels: C_stage is
+        trained towards them by cross-entropy, so log C of such a frame is taught log target.
+        """
         self._check(stage)
-        self.positives[stage] = self._cat(self.positives[stage],
-                                          self._checked(images, "positives"))
+        images = self._checked(images, "positives")
+        if targets is None:
+            targets = torch.ones(len(images))
+        targets = torch.as_tensor(targets, dtype=torch.float32).detach().cpu().reshape(-1)
+        if len(targets) != len(images):
+            raise ValueError(f"got {len(targets)} targets for {len(images)} positives")
+        if bool(((targets <= 0) | (targets > 1)).any()):
+            raise ValueError("positive targets must be in (0, 1]")
+        self.positives[stage] = self._cat(self.positives[stage], images)
+        self.positive_targets[stage] = self._cat(self.positive_targets[stage], targets)
 
     def add_negatives(self, stage: int, images: torch.Tensor) -> None:
         """Append explicit negative images for C_stage (false successes, EXPLORE frames)."""
@@ -216,17 +232,25 @@ class StageClassifiers(nn.Module):
                 losses[int(stage)] = float("nan")
                 continue
             pos, neg = pos[0].to(device), torch.cat(neg).to(device)
-            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps)
+            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps,
+                                                self._targets(stage).to(device))
         return losses
 
-    def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int) -> float:
+    def _targets(self, stage: int) -> torch.Tensor:
+        targets = self.positive_targets[stage]
+        n = 0 if self.positives[stage] is None else len(self.positives[stage])
+        return targets if targets is not None and len(targets) == n else torch.ones(n)
+
+    def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int,
+                  targets: torch.Tensor) -> float:
         both = torch.cat([pos, neg])
         self.input_loc[stage] = both.mean(0)
         self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
         head = self.heads[stage]
         if isinstance(head, QuadraticHead):
-            with torch.no_grad():
-                head.centre.copy_((pos.mean(0) - self.input_loc[stage]) / self.input_scale[stage])
+            with torch.no_grad():  # the centre: the positives' mean, weighted by target
+                centre = (targets[:, None] * pos).sum(0) / targets.sum()
+                head.centre.copy_((centre - self.input_loc[stage]) / self.input_scale[stage])
         opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         half = max(1, self.batch_size // 2)
         loss = torch.zeros(())
@@ -236,7 +260,7 @@ class StageClassifiers(nn.Module):
             x = torch.cat([pos[ip.to(pos.device)], neg[ineg.to(neg.device)]])
             if self.noise_std > 0:
                 x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
-            y = torch.cat([torch.ones(half), torch.zeros(half)]).to(x)
+            y = torch.cat([targets[ip.to(targets.device)], torch.zeros(half).to(targets)]).to(x)
             loss = F.binary_cross_entropy_with_logits(self.logits(x, stage), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -253,6 +277,7 @@ class StageClassifiers(nn.Module):
         for i in range(self.num_stages + 1):
             if self.positives[i] is not None:
                 state[f"positives_{i}"] = self.positives[i]
+                state[f"positive_targets_{i}"] = self._targets(i)
             if self.negatives[i] is not None:
                 state[f"negatives_{i}"] = self.negatives[i]
         return state
@@ -262,6 +287,9 @@ class StageClassifiers(nn.Module):
             self.generator.set_state(state["generator"])
         self.background = state.get("background")
         self.positives = [state.get(f"positives_{i}") for i in range(self.num_stages + 1)]
+        # checkpoints from before soft labels hold none: all their positives are hard
+        self.positive_targets = [state.get(f"positive_targets_{i}")
+                                 for i in range(self.num_stages + 1)]
         self.negatives = [state.get(f"negatives_{i}") for i in range(self.num_stages + 1)]
 
 

@@ -25,3 +25,6 @@ train:
   # positives for C_i, widening its slope along the approach; 0 = the paper (instruction
   # frames only). docs/diagnose.md.
   approach_positives: 0
+  # Their soft labels: the frame k steps before the instruction frame is labelled decay**k,
+  # so log C_i is taught a time-to-goal along the approach; 1.0 = hard positives.
+  approach_decay: 1.0
