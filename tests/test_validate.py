@@ -29,6 +29,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["oracle=noisy", "oracle.p=1.5"], "p must be in"),
     (["classifier.build.hidden=[-4]"], "classifier.build"),
     (["algorithm.alpha=2"], "alpha"),
+    (["classifier.train.approach_decay=0"], "approach_decay"),
+    (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),
     (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
