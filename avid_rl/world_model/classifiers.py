@@ -6,7 +6,9 @@ and a person confirmed); its negatives are "all other robot images": the backgro
 robot's false successes and EXPLORE frames). Stage 0 is the initial state, whose
 "instruction images" are the demos' first frames. The loss is class-balanced (every
 minibatch draws half positives, half negatives), so 10 positives against thousands of
-negatives still train. ``log_prob`` is the planner's reward.
+negatives still train. ``log_prob`` is the planner's reward. Positives may carry soft
+labels in (0, 1] (``add_positives(..., targets)``): the demo frames before a goal, labelled
+by how far before it they are, teach ``log C_i`` a slope towards the goal.
 
 The training sets are *images* (uint8 pixels), never latents: the world model is fine-tuned
 online, and a latent stored under an old encoder would teach C_i to tell old-encoder
