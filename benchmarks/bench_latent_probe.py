@@ -149,6 +149,38 @@ def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int
     return [round(1.0 - float(r), 3) for r in res]
 
 
+def plot_slope(dist: torch.Tensor, score: torch.Tensor, bands: list[float], goal: int,
+               rho: float, title: str) -> Path:
+    """PNG: log C_goal of every held-out frame against its distance to the goal point, with
+    the median per distance band (a reward with slope falls from left to right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from avid_rl.files import save_figure
+
+    d_cm, s = dist.numpy() * 100, score.clamp(min=-30).numpy()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    ax.scatter(d_cm, s, s=4, alpha=0.25, color="tab:blue", label="held-out frame")
+    edges = [b * 100 for b in bands[:-1]] + [float(d_cm.max())]
+    mids, meds = [], []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        inside = (d_cm >= lo) & (d_cm < hi)
+        if inside.any():
+            mids.append((lo + hi) / 2)
+            meds.append(float(np.median(s[inside])))
+    ax.plot(mids, meds, "o-", color="tab:red", label="median per band")
+    ax.set_xlabel("tcp distance to the goal point (cm)")
+    ax.set_ylabel(f"log C_{goal} (clipped at -30)")
+    ax.set_title(f"{title}\nSpearman with -distance: {rho:.2f}", fontsize=8)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = save_figure(fig, Path("outputs/bench") / f"latent_probe_slope_goal{goal}.png", dpi=90)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--k", type=int, default=8, help="landscape: steps each action is held")
@@ -254,6 +286,9 @@ def main() -> None:
                         "median_log_c_by_distance": profile}
         print(f"slope of log C_{args.goal} towards the goal point on {len(held)} held-out frames:",
               out["slope"], flush=True)
+        png = plot_slope(dist, score, bands, args.goal, out["slope"]["spearman_all"],
+                         " ".join(args.overrides) or "quick defaults")
+        print(f"slope picture: {png}", flush=True)
 
     env = SimRobot(make_env(cfg, "robot", setting=args.setting, seed=int(cfg.seed) + 1))
     if "landscape" not in args.skip:

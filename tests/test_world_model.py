@@ -223,6 +223,21 @@ def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:
 
 
 
+def test_classifier_initial_weights_depend_on_the_seed_only() -> None:
+    """The same config gives the same classifiers whatever the process drew before."""
+    torch.manual_seed(1)
+    a = StageClassifiers(num_stages=2, latent_dim=4, hidden=[8], seed=3)
+    torch.rand(100)  # e.g. a world model trained in this process first
+    b = StageClassifiers(num_stages=2, latent_dim=4, hidden=[8], seed=3)
+    c = StageClassifiers(num_stages=2, latent_dim=4, hidden=[8], seed=4)
+    z = torch.randn(5, 4)
+    with torch.no_grad():
+        assert torch.equal(a.logits(z, 1), b.logits(z, 1))
+        assert not torch.equal(a.logits(z, 1), c.logits(z, 1))
+    state = torch.get_rng_state()
+    StageClassifiers(num_stages=2, latent_dim=4, seed=3)
+    assert torch.equal(torch.get_rng_state(), state)  # the global stream is left alone
+
 @pytest.mark.parametrize("head", ["mlp", "quadratic"])
 def test_soft_labelled_positives_teach_a_graded_score(head: str, tmp_path: Path) -> None:
     """classifier.train.approach_decay: positives with targets below 1 (frames of the demo's

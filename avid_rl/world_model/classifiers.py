@@ -85,7 +85,12 @@ class StageClassifiers(nn.Module):
         self.default_steps, self.noise_std = int(steps), float(noise_std)
         self.other_positives_as_negatives = other_positives_as_negatives
         self.generator = torch.Generator().manual_seed(seed)
-        self.heads = nn.ModuleList(self._head(list(hidden)) for _ in range(num_stages + 1))
+        # the heads' initial weights come from ``seed`` too, not from whatever the process
+        # drew before (a run that trained its world model and one that loaded it from the
+        # cache must get the same classifiers)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.heads = nn.ModuleList(self._head(list(hidden)) for _ in range(num_stages + 1))
         # per-head input standardisation, set by fit() from that head's training set: the
         # latent scale is arbitrary (early in training the KL keeps it tiny)
         self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
