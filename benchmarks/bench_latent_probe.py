@@ -173,7 +173,10 @@ def plot_slope(dist: torch.Tensor, score: torch.Tensor, bands: list[float], goal
     ax.plot(mids, meds, "o-", color="tab:red", label="median per band")
     ax.set_xlabel("tcp distance to the goal point (cm)")
     ax.set_ylabel(f"log C_{goal} (clipped at -30)")
-    ax.set_title(f"{title}\nSpearman with -distance: {rho:.2f}", fontsize=8)
+    import textwrap
+
+    ax.set_title("\n".join([*textwrap.wrap(title, 90), f"Spearman with -distance: {rho:.2f}"]),
+                 fontsize=7)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     path = save_figure(fig, Path("outputs/bench") / f"latent_probe_slope_goal{goal}.png", dpi=90)
