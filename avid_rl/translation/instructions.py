@@ -210,5 +210,4 @@ def approach_targets(frames: TensorDictBase, window: int, decay: float
     if not 0.0 < decay <= 1.0:
         raise ValueError(f"decay must be in (0, 1], got {decay}")
     return {s: torch.tensor(decay, dtype=torch.float32) ** before.float()
-            for s, (_, before) in _demo_picks(frames, _approach_select(window)).items()
-            if window > 0}
+            for s, (_, before) in _demo_picks(frames, _approach_select(window)).items()}

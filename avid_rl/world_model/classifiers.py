@@ -244,9 +244,9 @@ class StageClassifiers(nn.Module):
         return losses
 
     def _targets(self, stage: int) -> torch.Tensor:
-        targets = self.positive_targets[stage]
-        n = 0 if self.positives[stage] is None else len(self.positives[stage])
-        return targets if targets is not None and len(targets) == n else torch.ones(n)
+        if self.positive_targets[stage] is not None:
+            return self.positive_targets[stage]
+        return torch.ones(0 if self.positives[stage] is None else len(self.positives[stage]))
 
     def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int,
                   targets: torch.Tensor) -> float:
@@ -295,8 +295,9 @@ class StageClassifiers(nn.Module):
         self.background = state.get("background")
         self.positives = [state.get(f"positives_{i}") for i in range(self.num_stages + 1)]
         # checkpoints from before soft labels hold none: all their positives are hard
-        self.positive_targets = [state.get(f"positive_targets_{i}")
-                                 for i in range(self.num_stages + 1)]
+        self.positive_targets = [
+            state.get(f"positive_targets_{i}", None if p is None else torch.ones(len(p)))
+            for i, p in enumerate(self.positives)]
         self.negatives = [state.get(f"negatives_{i}") for i in range(self.num_stages + 1)]
 
 
