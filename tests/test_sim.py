@@ -251,3 +251,27 @@ def test_projection_matches_the_renderer():
     finally:
         renderer.close()
     assert seg[int(v), int(u), 0] == gid and seg[int(v), int(u), 1] == mujoco.mjtObj.mjOBJ_GEOM
+
+
+def test_camera_pitch_swings_the_framing_about_its_target():
+    """``task.sim.camera_pitch`` keeps target, distance and lens and changes only the angle;
+    the lab's own framing is the 50-deg one, and a pitch outside [5, 85] fails fast."""
+    from avid_rl.sim.arena import COFFEE_CAMERA, framing_pitch, pitched
+
+    assert framing_pitch(COFFEE_CAMERA) == pytest.approx(50.0, abs=0.1)
+    same = pitched(COFFEE_CAMERA, framing_pitch(COFFEE_CAMERA))
+    assert np.allclose(same.pos, COFFEE_CAMERA.pos, atol=1e-9)
+    steep = pitched(COFFEE_CAMERA, 70.0)
+    assert framing_pitch(steep) == pytest.approx(70.0)
+    assert steep.target == COFFEE_CAMERA.target and steep.fovy == COFFEE_CAMERA.fovy
+    dist = np.linalg.norm(np.subtract(COFFEE_CAMERA.pos, COFFEE_CAMERA.target))
+    assert np.linalg.norm(np.subtract(steep.pos, steep.target)) == pytest.approx(dist)
+    env = make_composer_env("reach", "robot", camera_pitch=70.0, random_state=3)
+    assert env.task.root_entity.framing == steep
+    base = make_composer_env("reach", "robot", random_state=3)
+    env.reset()
+    base.reset()
+    assert not np.array_equal(env.task.camera.render(env.physics),
+                              base.task.camera.render(base.physics))
+    with pytest.raises(ValueError, match="camera_pitch"):
+        make_composer_env("reach", "robot", camera_pitch=90.0)

@@ -43,6 +43,30 @@ CAMERA_FRAMINGS = {"coffee": COFFEE_CAMERA, "cup_retrieval": CUP_RETRIEVAL_CAMER
                    "reach": COFFEE_CAMERA}  # reach is the coffee scene
 
 
+def framing_pitch(framing: CameraFraming) -> float:
+    """How far (deg) ``framing`` looks down from the horizontal."""
+    d = np.subtract(framing.target, framing.pos)
+    return float(np.degrees(np.arctan2(-d[2], np.hypot(d[0], d[1]))))
+
+
+def pitched(framing: CameraFraming, pitch: float) -> CameraFraming:
+    """``framing`` swung about its target to look ``pitch`` deg down, from the same distance.
+
+    Same target, distance, field of view and azimuth: the scene stays centred and at about
+    the same scale, only the view angle changes (a probe of what a steeper or flatter camera
+    tells apart; ``task.sim.camera_pitch``)."""
+    if not 5.0 <= float(pitch) <= 85.0:
+        raise ValueError(f"camera_pitch must be in [5, 85] deg down from the horizontal, got "
+                         f"{pitch!r}")
+    d = np.subtract(framing.pos, framing.target)
+    dist, azimuth = float(np.linalg.norm(d)), float(np.arctan2(d[1], d[0]))
+    p = np.radians(float(pitch))
+    offset = dist * np.array([np.cos(p) * np.cos(azimuth), np.cos(p) * np.sin(azimuth),
+                              np.sin(p)])
+    pos = tuple(float(v) for v in np.asarray(framing.target) + offset)
+    return CameraFraming(pos=pos, target=framing.target, fovy=framing.fovy)
+
+
 def look_at_xyaxes(pos, target) -> list[float]:
     """MuJoCo camera ``xyaxes`` for a camera at ``pos`` looking at ``target`` (z up)."""
     forward = np.asarray(target, float) - np.asarray(pos, float)

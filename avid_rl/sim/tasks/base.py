@@ -11,7 +11,14 @@ from dm_control import composer
 from dm_control.composer.observation import observable
 from dm_env import specs
 
-from avid_rl.sim.arena import CAMERA_FRAMINGS, TABLE_CENTRE_Y, TABLE_HALF, CameraRenderer, LabArena
+from avid_rl.sim.arena import (
+    CAMERA_FRAMINGS,
+    TABLE_CENTRE_Y,
+    TABLE_HALF,
+    CameraRenderer,
+    LabArena,
+    pitched,
+)
 from avid_rl.sim.embodiments import Embodiment, HumanEmbodiment, RobotEmbodiment
 from avid_rl.sim.props import CoffeeMachine, Cup, DrawerCabinet
 
@@ -41,7 +48,8 @@ class AvidTask(composer.Task):
                  image_size: int = 64, control_timestep: float = 0.05,
                  physics_timestep: float = 0.005, shadows: bool = False,
                  workspace_low=DEFAULT_WORKSPACE_LOW, workspace_high=DEFAULT_WORKSPACE_HIGH,
-                 max_speed: float = 0.6, skin_range=(0.0, 1.0)) -> None:
+                 max_speed: float = 0.6, skin_range=(0.0, 1.0),
+                 camera_pitch: float | None = None) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
         skin_range = tuple(float(v) for v in skin_range)
         if len(skin_range) != 2 or not 0.0 <= skin_range[0] <= skin_range[1] <= 1.0:
@@ -74,7 +82,10 @@ class AvidTask(composer.Task):
         self.image_size = int(image_size)
         self.workspace_low, self.workspace_high = low, high
         self.stage = 0
-        self._arena = LabArena(shadows=shadows, framing=CAMERA_FRAMINGS[self.NAME])
+        framing = CAMERA_FRAMINGS[self.NAME]
+        if camera_pitch is not None:  # a probe of the view angle; the framings are the lab's
+            framing = pitched(framing, camera_pitch)
+        self._arena = LabArena(shadows=shadows, framing=framing)
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
         self.embodiment: Embodiment = cls(low, high, max_speed)

@@ -1,0 +1,304 @@
+"""Can one 64x64 camera tell ``reach``'s stage 1 apart from a near miss? The pixel ceiling
+per view angle.
+
+Run: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_camera_ceiling.py
+     [--pitches 50 30 70] [--frames 4000] [--steps 1500] [--strip outputs/bench/camera_ceiling.png]
+     [--latent -- HYDRA_OVERRIDES]
+
+AVID's reward is a classifier on what the camera shows, so a stage no classifier on pixels
+can tell from its near misses is out of every AVID variant's reach. For each camera pitch
+(``task.sim.camera_pitch``: the task's framing swung about its target, same distance and
+field of view; the lab's is 50 deg) this bench
+
+* renders ``--frames`` robot frames with the open gripper placed kinematically (IK, no
+  stepping) near the upright cup: x offset within +-2.5 cm (the fingers clear the cup),
+  y within +-6 cm, tcp height 0-14 cm above the cup's bottom; half the frames satisfy the
+  predicate (tcp within 2 cm of the cup's axis and 3-8 cm up), half are near misses;
+* trains the world model's conv encoder (the architecture AVID's latent comes from)
+  *supervised* on them for ``--steps`` steps to predict the tcp's offset from the cup and
+  the predicate, and reports on held-out frames the offset's RMSE per axis (cm) and the
+  predicate's balanced accuracy, precision and recall at p = 0.5.
+
+With ``--latent`` it asks the same of AVID's latent instead: the world model of the main
+job's config (``preset=quick`` + the overrides, e.g. ``task=reach +task.sim.cup_spread=0.3``;
+trained, or taken from the phase cache) encodes the probe frames, and an MLP probe on 80 %
+of them predicts the offset and the predicate (regressed, thresholded at 0.5). The pitch is
+the config's.
+
+``--mpc N`` (with ``--latent``) then plans on the sharpest reward this latent can give:
+an MLP probe trained on the probe frames *and* the random robot frames reads the tcp's
+offset from the cup out of z, and the config's latent CEM maximises
+``-|offset(z) - (0, 0, 5.5 cm)|`` (the window's centre) from N tuning starts. If that
+reaches the stage, the world model and planner are precise enough and what AVID lacks is a
+reward as sharp near the goal; if not, they are the limit.
+
+Simulator state is used only to build and label this probe set and the privileged MPC
+reward; nothing here feeds AVID.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+import avid_rl  # noqa: F401  (torch before dm_control)
+
+OFFSET_LOW = np.array([-0.025, -0.06, 0.0])
+OFFSET_HIGH = np.array([0.025, 0.06, 0.14])
+
+
+def sample_offset(rng: np.random.Generator, inside: bool) -> np.ndarray:
+    """A tcp offset from the cup's bottom centre: inside reach's stage-1 window or not."""
+    from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT, AT_CUP_RADIUS
+
+    while True:
+        off = rng.uniform(OFFSET_LOW, OFFSET_HIGH)
+        hit = (np.hypot(off[0], off[1]) <= AT_CUP_RADIUS
+               and AT_CUP_HEIGHT[0] <= off[2] <= AT_CUP_HEIGHT[1])
+        if hit == inside:
+            return off
+
+
+def render_probe_set(pitch: float, frames: int, seed: int,
+                     sim: dict | None = None) -> dict[str, np.ndarray]:
+    """Frames near the cup at one camera pitch, with the true offsets and predicate labels."""
+    from avid_rl.sim import make_composer_env
+    from avid_rl.sim.sawyer import FINGER_OPEN
+
+    sim = {"cup_spread": 0.3, **(sim or {}), "camera_pitch": pitch}
+    env = make_composer_env("reach", embodiment="robot",
+                            random_state=np.random.RandomState(seed), **sim)
+    rng = np.random.default_rng(seed)
+    pixels = np.zeros((frames, 64, 64, 3), np.uint8)
+    offsets = np.zeros((frames, 3), np.float32)
+    labels = np.zeros(frames, np.float32)
+    task = env.task
+    for i in range(frames):
+        if i % 50 == 0:  # a new scene (cup, machine jitter, skin) every 50 frames
+            env.reset()
+            physics = env.physics
+        cup = task.cup.bottom_pos(physics)
+        task.embodiment.arm.place_tcp(physics, cup + sample_offset(rng, inside=i % 2 == 0))
+        task.embodiment.arm.set_fingers(physics, FINGER_OPEN)
+        physics.forward()
+        pixels[i] = task.camera.render(physics)
+        offsets[i] = task.embodiment.ee_pos(physics) - cup
+        labels[i] = float(task.stage_predicates(physics)[0])
+    env.close()
+    return {"pixels": pixels, "offsets": offsets, "labels": labels}
+
+
+def scores(pred_offsets: torch.Tensor, offsets: torch.Tensor, logit: torch.Tensor,
+           labels: torch.Tensor) -> dict:
+    """Offset RMSE per axis (cm) and the predicate's balanced accuracy / precision / recall."""
+    rmse_cm = (((pred_offsets - offsets) ** 2).mean(0).sqrt() * 100).tolist()
+    yes, truth = logit > 0, labels > 0.5
+    tp = float((yes & truth).sum())
+    recall = tp / max(float(truth.sum()), 1.0)
+    specificity = float((~yes & ~truth).sum()) / max(float((~truth).sum()), 1.0)
+    precision = tp / max(float(yes.sum()), 1.0)
+    return {"rmse_cm": [round(v, 2) for v in rmse_cm],
+            "balanced_accuracy": round(0.5 * (recall + specificity), 3),
+            "precision": round(precision, 3), "recall": round(recall, 3)}
+
+
+def latent_probe(data: dict[str, np.ndarray], encode, steps: int = 2000) -> dict:
+    """An MLP probe from AVID's latent of the probe frames (80 % train, 20 % held out)."""
+    from bench_latent_probe import fit_probe  # this folder is on sys.path when run as a script
+
+    with torch.no_grad():
+        z = torch.cat([encode(p) for p in torch.from_numpy(data["pixels"]).split(256)])
+    y = torch.cat([torch.from_numpy(data["offsets"]),
+                   torch.from_numpy(data["labels"])[:, None]], 1)
+    cut = int(0.8 * len(z))
+    probe = fit_probe(z[:cut], y[:cut], steps)
+    with torch.no_grad():
+        pred = probe(z[cut:])
+    return scores(pred[:, :3], y[cut:, :3], pred[:, 3] - 0.5, y[cut:, 3])
+
+
+WINDOW_CENTRE = (0.0, 0.0, 0.055)  # reach's stage 1: on the cup's axis, 5.5 cm up
+CLEAR_HEIGHT = 0.11  # tcp height (above the cup's bottom) at which the fingers clear its rim
+
+
+def sharp_reward_mpc(cfg, data: dict[str, np.ndarray], model, collected, starts: int,
+                     steps: int, shape: str = "point") -> dict:
+    """Latent CEM on -|offset(z) - window centre| (a privileged, near-goal-sharp reward);
+    ``shape="from_above"`` adds rung 1's clearance term: below the cup's rim, being off
+    its axis costs twice the height missing, so the plan comes down from above."""
+    from bench_latent_probe import TUNING_SEED, fit_probe
+
+    from avid_rl import keys
+    from avid_rl.envs.avid_env import make_env
+    from avid_rl.runs.components import SimRobot, build_planner
+    from avid_rl.runs.phases import load_dataset
+
+    robot = load_dataset(collected, "robot_random").frames.to_tensordict()
+    with torch.no_grad():
+        z = torch.cat([model.encode(p) for p in torch.cat(
+            [torch.from_numpy(data["pixels"]), robot.get(keys.PIXELS)]).split(256)])
+    offsets = torch.cat([torch.from_numpy(data["offsets"]),
+                         (robot.get((keys.STATE, "ee_pos"))
+                          - robot.get((keys.STATE, "cup_pos"))).float()])
+    probe = fit_probe(z, offsets)
+    centre = torch.tensor(WINDOW_CENTRE)
+
+    def reward(latents: torch.Tensor) -> torch.Tensor:
+        off = probe(latents)
+        r = -(off - centre).norm(dim=-1)
+        if shape == "from_above":
+            off_axis = off[..., :2].norm(dim=-1) > 0.015
+            r = r - 2.0 * off_axis * (CLEAR_HEIGHT - off[..., 2]).clamp_min(0.0)
+        return r
+
+    env = SimRobot(make_env(cfg, "robot", setting="default", seed=int(cfg.seed) + 1))
+    planner = build_planner(cfg, model.world_model)
+    runs = []
+    for i in range(starts):
+        px, st = env.reset(seed=TUNING_SEED + i)
+        planner.reset()
+        hit, closest, unrecoverable = -1, 9.0, False
+        for t in range(steps):
+            with torch.no_grad():
+                a = torch.as_tensor(planner.plan(model.encode(torch.as_tensor(px)[None]),
+                                                 reward)).reshape(-1)
+            px, st = env.step(a.clamp(-1, 1))
+            closest = min(closest, float((st["ee_pos"] - st["cup_pos"] - centre).norm()))
+            unrecoverable |= bool(st["unrecoverable"])
+            if hit < 0 and bool(st["predicates"][0]):
+                hit = t + 1
+        runs.append({"reached_step": hit, "closest_m": round(closest, 3),
+                     "unrecoverable": unrecoverable})
+    return {"starts": starts, "steps": steps,
+            "reached": sum(r["reached_step"] > 0 for r in runs),
+            "median_closest_m": float(np.median([r["closest_m"] for r in runs])),
+            "unrecoverable": sum(r["unrecoverable"] for r in runs), "runs": runs}
+
+
+def supervised_ceiling(data: dict[str, np.ndarray], steps: int, seed: int = 0) -> dict:
+    """Train the conv encoder on 80 % of the frames; held-out offset RMSE and predicate scores."""
+    from avid_rl.world_model.model import ConvEncoder
+
+    torch.manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)
+    px = torch.from_numpy(data["pixels"])
+    y = torch.from_numpy(data["offsets"])
+    lab = torch.from_numpy(data["labels"])
+    cut = int(0.8 * len(px))
+    ym, ys = y[:cut].mean(0), y[:cut].std(0) + 1e-6
+    net = ConvEncoder(4, px.shape[1], 32, 1e-3)  # 3 offsets + the predicate's logit
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    for _ in range(steps):
+        i = torch.randint(0, cut, (64,), generator=g)
+        out = net(px[i])[0]
+        loss = (((out[:, :3] - (y[i] - ym) / ys) ** 2).mean()
+                + torch.nn.functional.binary_cross_entropy_with_logits(out[:, 3], lab[i]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        out = torch.cat([net(p)[0] for p in px[cut:].split(256)])
+    return scores(out[:, :3] * ys + ym, y[cut:], out[:, 3], lab[cut:])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--pitches", type=float, nargs="+", default=[50.0, 30.0, 70.0])
+    p.add_argument("--frames", type=int, default=4000)
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--seed", type=int, default=20000)
+    p.add_argument("--strip", default="outputs/bench/camera_ceiling.png",
+                   help="a PNG with 6 probe frames per pitch (rows), half of them inside")
+    p.add_argument("--latent", action="store_true",
+                   help="probe the latent of the config's world model instead of training "
+                        "the conv encoder")
+    p.add_argument("--mpc", type=int, default=0, metavar="STARTS",
+                   help="with --latent: latent MPC on the probe's sharp reward from STARTS "
+                        "tuning starts")
+    p.add_argument("--mpc-steps", type=int, default=30)
+    p.add_argument("--mpc-reward", default="point", choices=["point", "from_above"],
+                   help="the distance to the window's centre, or that plus a clearance term")
+    p.add_argument("overrides", nargs="*", help="with --latent: Hydra overrides (after --)")
+    args = p.parse_args()
+    from avid_rl.threads import configure_threads
+
+    if args.mpc and not args.latent:
+        raise SystemExit("--mpc plans on the latent's probe reward: add --latent")
+    encode, sim = None, None
+    if args.latent:
+        from pathlib import Path
+
+        from hydra import compose, initialize_config_dir
+
+        from avid_rl import config_dir
+        from avid_rl.runs.components import LatentModel, to_plain
+        from avid_rl.runs.phases import collect_phase, world_model_phase
+        from avid_rl.sim.arena import CAMERA_FRAMINGS, framing_pitch
+        from avid_rl.world_model.train import load_world_model
+
+        with initialize_config_dir(config_dir(), version_base="1.3"):
+            cfg = compose("config", overrides=["preset=quick", *args.overrides])
+        if cfg.task.name != "reach":
+            raise SystemExit(f"--latent probes reach's stage 1; the config's task is "
+                             f"{cfg.task.name!r} (add task=reach)")
+        configure_threads(cfg.get("threads"))
+        _, collected = collect_phase(cfg)
+        wm = load_world_model(world_model_phase(cfg, collected)["model"])
+        model = LatentModel(wm, to_plain(cfg.world_model.train), Path("outputs/bench/unused"))
+        encode = model.encode
+        sim = {k: v for k, v in dict(cfg.task.sim or {}).items() if k != "camera_pitch"}
+        args.pitches = [float(cfg.task.sim.get("camera_pitch")
+                              or framing_pitch(CAMERA_FRAMINGS["reach"]))]
+    else:
+        configure_threads()
+    rows, strips = [], []
+    for pitch in args.pitches:
+        t0 = time.perf_counter()
+        data = render_probe_set(pitch, args.frames, args.seed, sim)
+        t1 = time.perf_counter()
+        res = (latent_probe(data, encode) if args.latent
+               else supervised_ceiling(data, args.steps))
+        rows.append((pitch, res))
+        strips.append(np.concatenate(list(data["pixels"][:6]), axis=1))
+        print(f"pitch {pitch:4.0f} deg: offset RMSE x/y/z {res['rmse_cm']} cm, predicate "
+              f"balanced accuracy {res['balanced_accuracy']} (precision {res['precision']}, "
+              f"recall {res['recall']}); render {t1 - t0:.0f} s, "
+              f"{'latent probe' if args.latent else 'train'} "
+              f"{time.perf_counter() - t1:.0f} s", flush=True)
+    if args.mpc:
+        mpc = sharp_reward_mpc(cfg, data, model, collected, args.mpc, args.mpc_steps,
+                               args.mpc_reward)
+        print(f"latent MPC on the sharp probe reward, {args.mpc_reward} "
+              f"({mpc['starts']} starts, {mpc['steps']} "
+              f"steps): reached stage 1 in {mpc['reached']}, median closest to the window "
+              f"centre {mpc['median_closest_m']:.3f} m, unrecoverable {mpc['unrecoverable']}",
+              flush=True)
+    print("\n| camera pitch (deg down) | tcp-cup RMSE x / y / z (cm) | at_cup balanced accuracy "
+          "| precision | recall |\n|---|---|---|---|---|")
+    for pitch, r in rows:
+        print(f"| {pitch:.0f} | {' / '.join(f'{v:.1f}' for v in r['rmse_cm'])} | "
+              f"{r['balanced_accuracy']:.2f} | {r['precision']:.2f} | {r['recall']:.2f} |")
+    if args.strip:
+        from pathlib import Path
+
+        import imageio.v3 as iio
+
+        Path(args.strip).parent.mkdir(parents=True, exist_ok=True)
+        iio.imwrite(args.strip, np.concatenate(strips, axis=0).repeat(3, 0).repeat(3, 1))
+        print(f"probe frames (rows: pitches {args.pitches}; columns alternate inside / near "
+              f"miss): {args.strip}")
+    rerun = "MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_camera_ceiling.py "
+    if args.latent:
+        mpc_args = f" --mpc {args.mpc} --mpc-reward {args.mpc_reward}" if args.mpc else ""
+        rerun += f"--frames {args.frames} --latent{mpc_args} -- {' '.join(args.overrides)}"
+    else:
+        rerun += (f"--pitches {' '.join(f'{v:g}' for v in args.pitches)} --frames {args.frames} "
+                  f"--steps {args.steps}")
+    print("rerun:", rerun)
+
+
+if __name__ == "__main__":
+    main()
