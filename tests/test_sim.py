@@ -275,3 +275,27 @@ def test_camera_pitch_swings_the_framing_about_its_target():
                               base.task.camera.render(base.physics))
     with pytest.raises(ValueError, match="camera_pitch"):
         make_composer_env("reach", "robot", camera_pitch=90.0)
+
+
+@pytest.mark.parametrize("task", ["coffee", "reach"])
+def test_arm_low_starts_the_open_gripper_beside_the_cup(task):
+    """``arm_low`` (opt-in for random data) starts the tcp low and near the cup, with the
+    fingers above the rim when over it, and leaves the cup standing; the default random
+    data does not use it unless data.robot_random.settings names it."""
+    from avid_rl.sim.props import CUP_HEIGHT
+    from avid_rl.sim.tasks.coffee import ARM_LOW_XY, ARM_LOW_Z
+
+    assert "arm_low" in settings_for(task)
+    assert "arm_low" not in settings_for(task, opt_in=False)
+    assert settings_for(task, opt_in=False)[0] == "default"
+    env = make_composer_env(task, "robot", setting="arm_low", cup_spread=0.3, random_state=4)
+    for _ in range(5):
+        env.reset()
+        ee = env.task.embodiment.ee_pos(env.physics)
+        cup = env.task.cup.bottom_pos(env.physics)
+        assert np.all(np.abs(ee[:2] - cup[:2]) <= ARM_LOW_XY + 0.01), (ee, cup)
+        assert ARM_LOW_Z[0] - 0.01 <= ee[2] - cup[2] <= ARM_LOW_Z[1] + 0.01, (ee, cup)
+        if np.linalg.norm(ee[:2] - cup[:2]) < 0.03:  # over the cup: fingers above its rim
+            assert ee[2] - cup[2] > CUP_HEIGHT + 0.02, (ee, cup)
+        assert env.task.cup.axis_up(env.physics) > 0.99
+        assert not env.task.unrecoverable(env.physics)

@@ -219,7 +219,7 @@ def collect_all(
     from avid_rl.sim import settings_for
 
     valid = settings_for(cfg.task.name)
-    settings = list(data.robot_random.settings) or valid
+    settings = list(data.robot_random.settings) or settings_for(cfg.task.name, opt_in=False)
     bad = [s for s in settings if s not in valid]
     if bad:
         raise ValueError(f"unknown setting(s) {bad} for task {cfg.task.name!r}; valid: {valid}")

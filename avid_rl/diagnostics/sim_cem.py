@@ -33,7 +33,7 @@ from mujoco import rollout as mj_rollout
 from avid_rl.envs.avid_env import AvidEnv
 from avid_rl.planners.base import check_cem_sizes
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
-from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN
+from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN, PAD_BELOW_TCP
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
 from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT, AT_CUP_RADIUS
 
@@ -42,7 +42,6 @@ _CONTROL = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
 HOME_Z = 0.24  # stage 0 target height of the tcp: the middle of the reset range
 NUM_STAGES = {"coffee": 3, "cup_retrieval": 5, "reach": 2}
-PAD_BELOW_TCP = 0.024  # finger pads reach this far below the tcp
 _GRASP_RANGE = 0.08  # contacts are only checked with the tcp this close to the object
 
 # site / joint / geom names (composer prefixes each entity's model name)

@@ -39,6 +39,7 @@ LINK_RADII = [0.065, 0.06, 0.055, 0.05, 0.045, 0.04, 0.035]
 
 TCP_OFFSET = 0.09  # tool centre point below the flange (between the finger pads)
 FINGER_OPEN = 0.05  # inner face distance from the centre line when open
+PAD_BELOW_TCP = 0.024  # the finger pads reach this far below the tcp
 FINGER_CLOSED_TARGET = -0.006  # position target when closing (limit is 0), sets the force
 FINGER_KP = 500.0
 DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])  # gripper z (approach) along world -z

@@ -34,10 +34,12 @@ TASKS = {"coffee": CoffeeTask, "cup_retrieval": CupRetrievalTask, "reach": Reach
 TASK_NAMES = tuple(TASKS)
 
 
-def settings_for(task: str) -> list[str]:
-    """Named initial-state settings of ``task`` (``default`` first)."""
+def settings_for(task: str, opt_in: bool = True) -> list[str]:
+    """Named initial-state settings of ``task`` (``default`` first); ``opt_in=False``
+    leaves out those random data uses only when asked (``AvidTask.OPT_IN_SETTINGS``)."""
     _check_choice("task", task, TASK_NAMES)
-    return list(TASKS[task].SETTINGS)
+    cls = TASKS[task]
+    return [s for s in cls.SETTINGS if opt_in or s not in cls.OPT_IN_SETTINGS]
 
 
 def make_task(task: str, **kwargs) -> AvidTask:

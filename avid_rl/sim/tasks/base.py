@@ -42,6 +42,8 @@ class AvidTask(composer.Task):
 
     NAME = "base"
     SETTINGS: tuple[str, ...] = ()
+    # settings random data cycles through only when data.robot_random.settings names them
+    OPT_IN_SETTINGS: tuple[str, ...] = ()
     STAGE_NAMES: tuple[str, ...] = ()
 
     def __init__(self, embodiment: str = "robot", setting: str = "default",

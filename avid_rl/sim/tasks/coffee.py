@@ -5,15 +5,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from avid_rl.sim.props import CoffeeMachine
+from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, CoffeeMachine
+from avid_rl.sim.sawyer import FINGER_OPEN, PAD_BELOW_TCP
 from avid_rl.sim.tasks.base import LIFT_HEIGHT, MACHINE_POS, AvidTask, _check_choice
+
+ARM_LOW_XY = 0.06  # m: how far from the cup's axis (per axis) ``arm_low`` starts the tcp
+ARM_LOW_Z = (0.04, 0.14)  # m: ... and how high
 
 
 class CoffeeTask(AvidTask):
     """Pick up the cup, put it upright in the machine's slot, go to (or press) the button."""
 
     NAME = "coffee"
-    SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine")
+    SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low")
+    OPT_IN_SETTINGS = ("arm_low",)
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -50,10 +55,12 @@ class CoffeeTask(AvidTask):
     def _initial_state(self, physics, random_state) -> tuple[np.ndarray, bool]:
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
-        if self.setting == "default":
+        if self.setting in ("default", "arm_low"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
+            if self.setting == "arm_low":
+                ee = self._arm_low_start(np.asarray(xy), random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
@@ -65,6 +72,20 @@ class CoffeeTask(AvidTask):
             self.cup.set_cup_pose(physics, [slot[0] - random_state.uniform(0.12, 0.17),
                                             slot[1] - random_state.uniform(0.06, 0.14), 0.0])
         return ee, False
+
+    def _arm_low_start(self, cup_xy: np.ndarray, random_state) -> np.ndarray:
+        """``arm_low``: the person leaves the open gripper low beside the cup (within
+        ARM_LOW_XY of its axis, ARM_LOW_Z up), so random segments start where the fingers
+        meet the cup, which random motion from the default heights rarely reaches. Over
+        the cup itself the fingers start above its rim; the tcp stays over the cup's
+        start range, which the camera frames."""
+        (x_lo, x_hi), (y_lo, y_hi) = self.CUP_RANGE
+        xy = np.clip(cup_xy + random_state.uniform(-ARM_LOW_XY, ARM_LOW_XY, 2),
+                     [x_lo, y_lo], [x_hi, y_hi])
+        z = random_state.uniform(*ARM_LOW_Z)
+        if np.linalg.norm(xy - cup_xy) < CUP_RADIUS + FINGER_OPEN:
+            z = max(z, CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
+        return np.array([*xy, z])
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)

@@ -25,7 +25,8 @@ class ReachTask(CoffeeTask):
     above the machine's button (coffee's last stage)."""
 
     NAME = "reach"
-    SETTINGS = ("default", "cup_near_machine")
+    SETTINGS = ("default", "cup_near_machine", "arm_low")
+    OPT_IN_SETTINGS = ("arm_low",)
     STAGE_NAMES = ("at_cup", "above_button")
     FINAL_STAGES = ("above_button",)
 
