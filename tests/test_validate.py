@@ -33,6 +33,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),
+    (["data.robot_random.settings=[default,teleported]"], "teleported"),
+    (["+task.sim.camera_pitch=90"], "camera_pitch"),
     (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
     (["job=teleport"], "teleport"),
 ])
