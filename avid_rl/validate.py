@@ -114,14 +114,10 @@ def _translator(cfg: DictConfig) -> Any:
 
 
 def _task(cfg: DictConfig) -> Any:
-    from avid_rl.sim.tasks import make_task, settings_for
+    from avid_rl.data.collect import random_data_settings
+    from avid_rl.sim.tasks import make_task
 
-    valid = settings_for(cfg.task.name)
-    bad = [s for s in OmegaConf.select(cfg, "data.robot_random.settings", default=None) or []
-           if s not in valid]
-    if bad:
-        raise ValueError(f"data.robot_random.settings names {bad}, not settings of task "
-                         f"{cfg.task.name!r}; valid: {valid}")
+    random_data_settings(cfg)
     env = cfg.env
     return make_task(cfg.task.name, embodiment="robot", image_size=int(env.image_size),
                      control_timestep=float(env.control_timestep), shadows=bool(env.shadows),

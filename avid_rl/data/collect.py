@@ -203,6 +203,20 @@ def _collect(
     )
 
 
+def random_data_settings(cfg: DictConfig) -> list[str]:
+    """The settings ``robot_random`` cycles: ``data.robot_random.settings``, or every
+    setting of the task but the opt-in ones; ``ValueError`` names any the task lacks."""
+    from avid_rl.sim import settings_for
+
+    valid = settings_for(cfg.task.name)
+    named = list(OmegaConf.select(cfg, "data.robot_random.settings", default=None) or [])
+    bad = [s for s in named if s not in valid]
+    if bad:
+        raise ValueError(f"unknown setting(s) {bad} for task {cfg.task.name!r} in "
+                         f"data.robot_random.settings; valid: {valid}")
+    return named or settings_for(cfg.task.name, opt_in=False)
+
+
 def collect_all(
     cfg: DictConfig, out_dir: str | Path, which: Sequence[str] = DATASETS
 ) -> dict[str, CollectionResult]:
@@ -216,13 +230,7 @@ def collect_all(
     if unknown:
         raise ValueError(f"unknown dataset(s) {unknown}; choose from {list(DATASETS)}")
     data = cfg.data
-    from avid_rl.sim import settings_for
-
-    valid = settings_for(cfg.task.name)
-    settings = list(data.robot_random.settings) or settings_for(cfg.task.name, opt_in=False)
-    bad = [s for s in settings if s not in valid]
-    if bad:
-        raise ValueError(f"unknown setting(s) {bad} for task {cfg.task.name!r}; valid: {valid}")
+    settings = random_data_settings(cfg)
     for name in which:
         for field in ("episodes", "steps"):
             if int(data[name][field]) <= 0:
