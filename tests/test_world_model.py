@@ -433,3 +433,58 @@ def test_foreground_weight_counts_only_the_pixels_unlike_the_background(squares)
         WorldModelLoss(m, foreground_weight=1.0, background=torch.zeros(3, 16, 16))
     with pytest.raises(ValueError, match="foreground_weight"):
         WorldModelLoss(m, foreground_weight=-1.0)
+
+
+def _near_miss_set(near_in_background: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """10 positives at 0, ``near_in_background`` near misses 1 away and 5,000 easy negatives."""
+    g = torch.Generator().manual_seed(0)
+    D = 4
+    pos = 0.1 * torch.randn(10, D, generator=g)
+    near = 0.1 * torch.randn(50, D, generator=g)
+    near[:, 0] += 1.0
+    far = 4.0 + torch.randn(5000, D, generator=g)
+    return pos, near, torch.cat([far, near[:near_in_background]])
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_labelled_negatives_share_makes_a_few_key_presses_count(share: float) -> None:
+    """classifier.build.labelled_negative_share: three "no" frames next to the goal, among
+    5,000 background frames, move C only when a share of each batch is drawn from them."""
+    pos, near, background = _near_miss_set(0)
+    c = StageClassifiers(num_stages=1, latent_dim=4, hidden=[16], steps=400, seed=0,
+                         labelled_negative_share=share)
+    c.add_positives(1, pos)
+    c.set_background(background)
+    c.add_negatives(1, near[:3])
+    c.fit(stages=[1])
+    with torch.no_grad():
+        c_near, c_pos = c.prob(near, 1), c.prob(pos, 1)
+    if share == 0.0:
+        assert bool((c_near > 0.9).all()), c_near  # the paper's uniform draw: drowned out
+    else:
+        assert bool((c_near < 0.5).all()) and bool((c_pos > 0.7).all()), (c_near, c_pos)
+
+
+def test_hard_negative_mining_lowers_c_on_near_misses() -> None:
+    """classifier.build.hard_negatives: near misses that are 1 % of the background get a
+    lower C when each batch keeps the negatives C scores highest, positives still above."""
+    pos, near, background = _near_miss_set(50)
+    medians = {}
+    for m in (1, 16):
+        c = StageClassifiers(num_stages=1, latent_dim=4, hidden=[16], steps=400, seed=0,
+                             hard_negatives=m)
+        c.add_positives(1, pos)
+        c.set_background(background)
+        c.fit(stages=[1])
+        with torch.no_grad():
+            medians[m] = float(c.prob(near, 1).median())
+            assert bool((c.prob(pos, 1) > 0.8).all())
+    assert medians[1] > 0.9 and medians[16] < 0.8, medians
+
+
+@pytest.mark.parametrize("kwargs, match", [({"hard_negatives": 0}, "hard_negatives"),
+                                           ({"labelled_negative_share": 1.0},
+                                            "labelled_negative_share")])
+def test_bad_negative_sampling_is_refused(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        StageClassifiers(num_stages=1, latent_dim=4, **kwargs)

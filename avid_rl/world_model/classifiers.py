@@ -71,13 +71,26 @@ class StageClassifiers(nn.Module):
                  lr: float = 1e-3, weight_decay: float = 1e-4, batch_size: int = 256,
                  steps: int = 500, noise_std: float = 0.0,
                  other_positives_as_negatives: bool = True, head: str = "mlp",
-                 metric_rank: int | None = None, seed: int = 0) -> None:
+                 metric_rank: int | None = None, hard_negatives: int = 1,
+                 labelled_negative_share: float = 0.0, seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
                              f"got {num_stages}, {latent_dim}")
         if head not in ("mlp", "quadratic"):
             raise ValueError(f"classifier head must be 'mlp' or 'quadratic', got {head!r}")
+        if int(hard_negatives) < 1:
+            raise ValueError(f"hard_negatives must be >= 1 (1 = uniform negatives), got "
+                             f"{hard_negatives!r}")
+        if not 0.0 <= float(labelled_negative_share) < 1.0:
+            raise ValueError(f"labelled_negative_share must be in [0, 1), got "
+                             f"{labelled_negative_share!r}")
+        # negatives per minibatch: draw hard_negatives times as many and keep the ones C
+        # scores highest (online hard-negative mining); and this share of them from the
+        # explicitly labelled negatives (false successes, EXPLORE "no"s) whenever there are
+        # any, which a uniform draw over thousands of background frames would rarely pick
+        self.hard_negatives = int(hard_negatives)
+        self.labelled_negative_share = float(labelled_negative_share)
         self.head_kind = head
         self.metric_rank = int(metric_rank or latent_dim)
         self.num_stages, self.latent_dim = int(num_stages), int(latent_dim)
@@ -230,7 +243,8 @@ class StageClassifiers(nn.Module):
         for stage in (range(self.num_stages + 1) if stages is None else stages):
             self._check(stage)
             pos = latents(self.positives[stage])
-            neg = [*latents(self.background), *latents(self.negatives[stage])]
+            labelled = latents(self.negatives[stage])
+            neg = [*latents(self.background), *labelled]
             if self.other_positives_as_negatives:
                 for j, p in enumerate(self.positives):
                     if j != stage:
@@ -239,8 +253,9 @@ class StageClassifiers(nn.Module):
                 losses[int(stage)] = float("nan")
                 continue
             pos, neg = pos[0].to(device), torch.cat(neg).to(device)
+            lab = labelled[0].to(device) if labelled else None
             losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps,
-                                                self._targets(stage).to(device))
+                                                self._targets(stage).to(device), lab)
         return losses
 
     def _targets(self, stage: int) -> torch.Tensor:
@@ -248,8 +263,29 @@ class StageClassifiers(nn.Module):
             return self.positive_targets[stage]
         return torch.ones(0 if self.positives[stage] is None else len(self.positives[stage]))
 
+    def _negative_batch(self, stage: int, neg: torch.Tensor, labelled: torch.Tensor | None,
+                        n: int) -> torch.Tensor:
+        """``n`` negatives for one step: ``labelled_negative_share`` of them from the
+        labelled negatives (when any), the rest uniform over all negatives; with
+        ``hard_negatives = m`` each part is the top 1/m by logit of m times as many draws."""
+        n_lab = 0
+        if labelled is not None and len(labelled) and self.labelled_negative_share > 0:
+            n_lab = min(n - 1, max(1, round(n * self.labelled_negative_share)))
+        parts = []
+        for source, k in ((labelled, n_lab), (neg, n - n_lab)):
+            if k <= 0:
+                continue
+            idx = torch.randint(len(source), (k * self.hard_negatives,),
+                                generator=self.generator).to(source.device)
+            x = source[idx]
+            if self.hard_negatives > 1:
+                with torch.no_grad():
+                    x = x[self.logits(x, stage).topk(k).indices]
+            parts.append(x)
+        return torch.cat(parts)
+
     def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int,
-                  targets: torch.Tensor) -> float:
+                  targets: torch.Tensor, labelled: torch.Tensor | None = None) -> float:
         both = torch.cat([pos, neg])
         self.input_loc[stage] = both.mean(0)
         self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
@@ -263,8 +299,8 @@ class StageClassifiers(nn.Module):
         loss = torch.zeros(())
         for _ in range(steps):
             ip = torch.randint(len(pos), (half,), generator=self.generator)
-            ineg = torch.randint(len(neg), (half,), generator=self.generator)
-            x = torch.cat([pos[ip.to(pos.device)], neg[ineg.to(neg.device)]])
+            x = torch.cat([pos[ip.to(pos.device)],
+                           self._negative_batch(stage, neg, labelled, half)])
             if self.noise_std > 0:
                 x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
             y = torch.cat([targets[ip.to(targets.device)], torch.zeros(half).to(targets)]).to(x)

@@ -13,6 +13,13 @@ build:
   steps: 500                   # default steps per fit()
   noise_std: 0.0               # Gaussian latent noise as augmentation
   other_positives_as_negatives: true
+  # Negatives per minibatch: draw this many times as many and keep the ones C scores
+  # highest (online hard-negative mining; 1 = the paper's uniform draw). docs/diagnose.md.
+  hard_negatives: 1
+  # This share of each minibatch's negatives from the labelled ones (the robot's false
+  # successes and EXPLORE "no"s) once there are any; 0 = uniform over all negatives, where
+  # a few key presses drown in thousands of background frames. docs/diagnose.md.
+  labelled_negative_share: 0.0
   seed: ${seed}
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
