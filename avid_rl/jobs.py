@@ -50,6 +50,56 @@ def run_dir_of(cfg: DictConfig) -> Path:
     return Path(HydraConfig.get().runtime.output_dir)
 
 
+RUN_CONFIG = "config.json"
+# what a resumed training may change: how it is evaluated, logged, bounded and where it runs,
+# none of which shapes what it has learned (a bigger budget continues the same run)
+RESUME_MAY_CHANGE = ("algorithm.eval", "algorithm.progress", "algorithm.budget", "logger",
+                     "run_dir", "threads", "device", "job", "cache_dir", "diagnose")
+
+
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(tree, dict):
+        out: dict[str, Any] = {}
+        for k, v in tree.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def check_resumable(cfg: DictConfig, train_dir: Path) -> None:
+    """Refuse to resume ``train_dir``'s checkpoint under other settings, before any work.
+
+    Algorithm 1 resumes a run folder's checkpoint automatically, and that checkpoint holds
+    the classifiers, the model and the online data of the config it was made with: a rerun
+    in the same ``run_dir`` with, say, another classifier would silently evaluate the old
+    one. The first run writes its settings to ``train/config.json``; a later run whose
+    settings differ (outside :data:`RESUME_MAY_CHANGE`) gets a :class:`ConfigError` naming
+    the keys, and the folder is left as it was."""
+    import json
+
+    from avid_rl.files import CHECKPOINT, atomic_write_text
+    from avid_rl.validate import ConfigError
+
+    def free(key: str) -> bool:
+        return any(key == p or key.startswith(p + ".") for p in RESUME_MAY_CHANGE)
+
+    now = {k: v for k, v in _flat(to_plain(cfg)).items() if not free(k)}
+    saved_path = train_dir / RUN_CONFIG
+    if (train_dir / CHECKPOINT).is_file() and saved_path.is_file():
+        saved = json.loads(saved_path.read_text())
+        changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        if changed:
+            shown = "; ".join(f"{k}: {saved.get(k)!r} -> {now.get(k)!r}" for k in changed[:6])
+            more = f" (and {len(changed) - 6} more)" if len(changed) > 6 else ""
+            raise ConfigError(
+                f"run_dir {str(train_dir.parent)!r} holds a checkpoint trained with other "
+                f"settings, which this run would resume: {shown}{more}",
+                hint="pass a new run_dir=..., or delete that folder to start over")
+        return
+    train_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(saved_path, json.dumps(now, indent=1, sort_keys=True, default=str))
+
+
 def run_avid(cfg: DictConfig) -> dict[str, Any]:
     """Collect → translate → instructions → model → classifiers → Algorithm 1 → eval → report."""
     from avid_rl.learning.evaluate import evaluate
@@ -57,6 +107,7 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     from avid_rl.learning.stagewise import StageWiseTrainer
 
     run_dir = run_dir_of(cfg)
+    check_resumable(cfg, run_dir / "train")
     summary, _, world_model, classifiers = trained_components(cfg)
     data, instr, wm = summary["data"], summary["instructions"], summary["world_model"]
     algo = algorithm_cfg(cfg)

@@ -75,3 +75,24 @@ def test_cli_prints_one_clear_message_and_exits_2(tmp_path: Path) -> None:
 def test_bad_thread_count_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="threads"):
         run_job(_cfg(tmp_path, "job=collect", "threads=0"))
+
+
+def test_a_run_folder_is_not_resumed_under_other_settings(tmp_path: Path) -> None:
+    """run_dir's checkpoint holds what its config trained: a rerun there with another
+    classifier is refused by name before any work, a longer budget or another evaluation
+    resumes, and the folder is left as it was."""
+    from avid_rl.files import CHECKPOINT
+    from avid_rl.jobs import RUN_CONFIG, check_resumable
+
+    train = tmp_path / "run" / "train"
+    check_resumable(_cfg(tmp_path), train)  # a fresh folder: its settings are written
+    saved = (train / RUN_CONFIG).read_text()
+    (train / CHECKPOINT).write_bytes(b"a checkpoint")
+    check_resumable(_cfg(tmp_path, "algorithm.eval.trials=3", "algorithm.budget.images=99"),
+                    train)
+    with pytest.raises(ConfigError, match="classifier.build.hidden"):
+        check_resumable(_cfg(tmp_path, "classifier.build.hidden=[8]"), train)
+    assert (train / RUN_CONFIG).read_text() == saved
+    assert (train / CHECKPOINT).read_bytes() == b"a checkpoint"
+    (train / CHECKPOINT).unlink()  # no checkpoint: nothing to resume, any settings go
+    check_resumable(_cfg(tmp_path, "classifier.build.hidden=[8]"), train)
