@@ -32,6 +32,15 @@ offset from the cup out of z, and the config's latent CEM maximises
 reaches the stage, the world model and planner are precise enough and what AVID lacks is a
 reward as sharp near the goal; if not, they are the limit.
 
+``--classifier`` (with ``--latent``) scores AVID's own reward on the same frames: the
+config's C_1 (the classifiers phase: instruction images, soft approach labels, the random
+robot frames as negatives) gives each probe frame C_1(z); the bench reports its ROC AUC
+(inside vs near miss), how many insides and near misses clear alpha, and the rank
+correlation of log C_1 with the distance to the window's centre (is AVID's reward a
+distance near the goal, as the sharp probe reward is?). ``--mpc N --mpc-reward classifier``
+then plans on log C_1 from the same starts: the sharp reward's count minus this one is
+what the classifier costs before Algorithm 1's online loop.
+
 Simulator state is used only to build and label this probe set and the privileged MPC
 reward; nothing here feeds AVID.
 """
@@ -120,20 +129,69 @@ def latent_probe(data: dict[str, np.ndarray], encode, steps: int = 2000) -> dict
     return scores(pred[:, :3], y[cut:, :3], pred[:, 3] - 0.5, y[cut:, 3])
 
 
+def rank_auc(score: torch.Tensor, truth: torch.Tensor) -> float:
+    """ROC AUC of ``score`` for bool ``truth`` (the Mann-Whitney statistic, ties halved)."""
+    pos, neg = score[truth], score[~truth]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    greater = (pos[:, None] > neg[None, :]).float().mean()
+    ties = (pos[:, None] == neg[None, :]).float().mean()
+    return float(greater + 0.5 * ties)
+
+
+def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Rank correlation of two 1-D tensors."""
+    ra = a.argsort().argsort().float()
+    rb = b.argsort().argsort().float()
+    return float(torch.corrcoef(torch.stack([ra, rb]))[0, 1])
+
+
+def classifier_scores(data: dict[str, np.ndarray], encode, classifiers, alpha: float) -> dict:
+    """AVID's C_1 on the probe frames: AUC, insides / near misses above alpha, and the rank
+    correlation of log C_1 with minus the distance to the window's centre."""
+    with torch.no_grad():
+        z = torch.cat([encode(p) for p in torch.from_numpy(data["pixels"]).split(256)])
+        log_c = classifiers.log_prob(z, 1)
+    truth = torch.from_numpy(data["labels"]) > 0.5
+    dist = (torch.from_numpy(data["offsets"]) - torch.tensor(WINDOW_CENTRE)).norm(dim=-1)
+    above = log_c.exp() > alpha
+    return {"auc": round(rank_auc(log_c, truth), 3),
+            "inside_above_alpha": round(float(above[truth].float().mean()), 3),
+            "near_miss_above_alpha": round(float(above[~truth].float().mean()), 3),
+            "spearman_logc_vs_minus_dist": round(spearman(log_c, -dist), 3),
+            "median_c_inside": round(float(log_c[truth].exp().median()), 3),
+            "median_c_near_miss": round(float(log_c[~truth].exp().median()), 3)}
+
+
 WINDOW_CENTRE = (0.0, 0.0, 0.055)  # reach's stage 1: on the cup's axis, 5.5 cm up
 CLEAR_HEIGHT = 0.11  # tcp height (above the cup's bottom) at which the fingers clear its rim
 
 
 def sharp_reward_mpc(cfg, data: dict[str, np.ndarray], model, collected, starts: int,
-                     steps: int, shape: str = "point") -> dict:
+                     steps: int, shape: str = "point", classifiers=None) -> dict:
     """Latent CEM on -|offset(z) - window centre| (a privileged, near-goal-sharp reward);
     ``shape="from_above"`` adds rung 1's clearance term: below the cup's rim, being off
-    its axis costs twice the height missing, so the plan comes down from above."""
-    from bench_latent_probe import TUNING_SEED, fit_probe
+    its axis costs twice the height missing, so the plan comes down from above;
+    ``shape="classifier"`` plans on AVID's own log C_1 (``classifiers``) instead."""
+    stop = None
+    if shape == "classifier":
+        def reward(latents: torch.Tensor) -> torch.Tensor:
+            flat = latents.reshape(-1, latents.shape[-1])
+            return classifiers.log_prob(flat, 1).reshape(latents.shape[:-1])
+
+        if cfg.algorithm.stop_on_threshold:
+            def stop(z: torch.Tensor) -> bool:
+                return float(classifiers.prob(z, 1).reshape(-1)[0]) > float(cfg.algorithm.alpha)
+    else:
+        reward = sharp_probe_reward(data, model, collected, shape)
+    return run_mpc(cfg, model, reward, starts, steps, stop)
+
+
+def sharp_probe_reward(data: dict[str, np.ndarray], model, collected, shape: str):
+    """The privileged reward: an MLP probe reads the tcp's offset from the cup out of z."""
+    from bench_latent_probe import fit_probe
 
     from avid_rl import keys
-    from avid_rl.envs.avid_env import make_env
-    from avid_rl.runs.components import SimRobot, build_planner
     from avid_rl.runs.phases import load_dataset
 
     robot = load_dataset(collected, "robot_random").frames.to_tensordict()
@@ -154,27 +212,55 @@ def sharp_reward_mpc(cfg, data: dict[str, np.ndarray], model, collected, starts:
             r = r - 2.0 * off_axis * (CLEAR_HEIGHT - off[..., 2]).clamp_min(0.0)
         return r
 
+    return reward
+
+
+def run_mpc(cfg, model, reward, starts: int, steps: int, stop=None) -> dict:
+    """The config's latent CEM on ``reward`` from ``starts`` tuning starts, grip as configured.
+
+    ``stop`` (latent [1, D] -> bool), checked before each step, ends a run early as the
+    evaluation's ``stop_on_threshold`` does (C_1 > alpha). Each run reports whether the
+    predicate held at any step and whether it holds when the run ends: the evaluation's
+    rule, under which a stage counts only if it holds when the policy leaves it."""
+    from bench_latent_probe import TUNING_SEED
+
+    from avid_rl.envs.avid_env import make_env
+    from avid_rl.runs.components import SimRobot, build_planner
+
+    centre = torch.tensor(WINDOW_CENTRE)
     env = SimRobot(make_env(cfg, "robot", setting="default", seed=int(cfg.seed) + 1))
     planner = build_planner(cfg, model.world_model)
     runs = []
     for i in range(starts):
         px, st = env.reset(seed=TUNING_SEED + i)
         planner.reset()
-        hit, closest, unrecoverable = -1, 9.0, False
+        hit, closest, unrecoverable, stopped = -1, 9.0, False, -1
         for t in range(steps):
             with torch.no_grad():
-                a = torch.as_tensor(planner.plan(model.encode(torch.as_tensor(px)[None]),
-                                                 reward)).reshape(-1)
+                z = model.encode(torch.as_tensor(px)[None])
+                if stop is not None and bool(stop(z)):
+                    stopped = t
+                    break
+                a = torch.as_tensor(planner.plan(z, reward)).reshape(-1)
             px, st = env.step(a.clamp(-1, 1))
             closest = min(closest, float((st["ee_pos"] - st["cup_pos"] - centre).norm()))
             unrecoverable |= bool(st["unrecoverable"])
             if hit < 0 and bool(st["predicates"][0]):
                 hit = t + 1
+            if unrecoverable:
+                break
+        final = (st["ee_pos"] - st["cup_pos"]).tolist()
         runs.append({"reached_step": hit, "closest_m": round(closest, 3),
-                     "unrecoverable": unrecoverable})
+                     "final_offset_cm": [round(100 * v, 1) for v in final],
+                     "unrecoverable": unrecoverable, "stopped_step": stopped,
+                     "holds_at_end": bool(st["predicates"][0]) and not unrecoverable})
     return {"starts": starts, "steps": steps,
             "reached": sum(r["reached_step"] > 0 for r in runs),
+            "holds_at_end": sum(r["holds_at_end"] for r in runs),
+            "stopped": sum(r["stopped_step"] >= 0 for r in runs),
             "median_closest_m": float(np.median([r["closest_m"] for r in runs])),
+            "median_final_offset_cm": np.median([r["final_offset_cm"] for r in runs],
+                                                axis=0).round(1).tolist(),
             "unrecoverable": sum(r["unrecoverable"] for r in runs), "runs": runs}
 
 
@@ -219,15 +305,21 @@ def main() -> None:
                    help="with --latent: latent MPC on the probe's sharp reward from STARTS "
                         "tuning starts")
     p.add_argument("--mpc-steps", type=int, default=30)
-    p.add_argument("--mpc-reward", default="point", choices=["point", "from_above"],
-                   help="the distance to the window's centre, or that plus a clearance term")
+    p.add_argument("--mpc-reward", default="point",
+                   choices=["point", "from_above", "classifier"],
+                   help="the distance to the window's centre, that plus a clearance term, "
+                        "or AVID's log C_1 (needs --classifier)")
+    p.add_argument("--classifier", action="store_true",
+                   help="with --latent: score the config's C_1 on the probe frames")
     p.add_argument("overrides", nargs="*", help="with --latent: Hydra overrides (after --)")
     args = p.parse_args()
     from avid_rl.threads import configure_threads
 
-    if args.mpc and not args.latent:
-        raise SystemExit("--mpc plans on the latent's probe reward: add --latent")
-    encode, sim = None, None
+    if (args.mpc or args.classifier) and not args.latent:
+        raise SystemExit("--mpc and --classifier work on the config's latent: add --latent")
+    if args.mpc_reward == "classifier" and not args.classifier:
+        raise SystemExit("--mpc-reward classifier plans on C_1: add --classifier")
+    encode, sim, classifiers = None, None, None
     if args.latent:
         from pathlib import Path
 
@@ -246,8 +338,15 @@ def main() -> None:
                              f"{cfg.task.name!r} (add task=reach)")
         configure_threads(cfg.get("threads"))
         _, collected = collect_phase(cfg)
-        wm = load_world_model(world_model_phase(cfg, collected)["model"])
-        model = LatentModel(wm, to_plain(cfg.world_model.train), Path("outputs/bench/unused"))
+        classifiers = None
+        if args.classifier:
+            from avid_rl.runs.phases import trained_components
+
+            _, _, world_model, classifiers = trained_components(cfg)
+        else:
+            world_model = load_world_model(world_model_phase(cfg, collected)["model"])
+        model = LatentModel(world_model, to_plain(cfg.world_model.train),
+                            Path("outputs/bench/unused"))
         encode = model.encode
         sim = {k: v for k, v in dict(cfg.task.sim or {}).items() if k != "camera_pitch"}
         args.pitches = [float(cfg.task.sim.get("camera_pitch")
@@ -262,6 +361,9 @@ def main() -> None:
         res = (latent_probe(data, encode) if args.latent
                else supervised_ceiling(data, args.steps))
         rows.append((pitch, res))
+        if classifiers is not None:
+            cs = classifier_scores(data, encode, classifiers, float(cfg.algorithm.alpha))
+            print(f"AVID's C_1 on the probe frames: {cs}", flush=True)
         strips.append(np.concatenate(list(data["pixels"][:6]), axis=1))
         print(f"pitch {pitch:4.0f} deg: offset RMSE x/y/z {res['rmse_cm']} cm, predicate "
               f"balanced accuracy {res['balanced_accuracy']} (precision {res['precision']}, "
@@ -270,11 +372,14 @@ def main() -> None:
               f"{time.perf_counter() - t1:.0f} s", flush=True)
     if args.mpc:
         mpc = sharp_reward_mpc(cfg, data, model, collected, args.mpc, args.mpc_steps,
-                               args.mpc_reward)
+                               args.mpc_reward, classifiers)
         print(f"latent MPC on the sharp probe reward, {args.mpc_reward} "
               f"({mpc['starts']} starts, {mpc['steps']} "
-              f"steps): reached stage 1 in {mpc['reached']}, median closest to the window "
-              f"centre {mpc['median_closest_m']:.3f} m, unrecoverable {mpc['unrecoverable']}",
+              f"steps): reached stage 1 in {mpc['reached']}, holds at the end in "
+              f"{mpc['holds_at_end']} (stopped on C_1 > alpha: {mpc['stopped']}), median "
+              f"closest to the window centre {mpc['median_closest_m']:.3f} m, median final "
+              f"tcp - cup offset x/y/z {mpc['median_final_offset_cm']} cm (window: 0, 0, "
+              f"3-8), unrecoverable {mpc['unrecoverable']}",
               flush=True)
     print("\n| camera pitch (deg down) | tcp-cup RMSE x / y / z (cm) | at_cup balanced accuracy "
           "| precision | recall |\n|---|---|---|---|---|")
@@ -293,6 +398,7 @@ def main() -> None:
     rerun = "MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_camera_ceiling.py "
     if args.latent:
         mpc_args = f" --mpc {args.mpc} --mpc-reward {args.mpc_reward}" if args.mpc else ""
+        mpc_args += " --classifier" if args.classifier else ""
         rerun += f"--frames {args.frames} --latent{mpc_args} -- {' '.join(args.overrides)}"
     else:
         rerun += (f"--pitches {' '.join(f'{v:g}' for v in args.pitches)} --frames {args.frames} "
