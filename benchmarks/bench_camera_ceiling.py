@@ -3,7 +3,8 @@ per view angle.
 
 Run: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_camera_ceiling.py
      [--pitches 50 30 70] [--frames 4000] [--steps 1500] [--strip outputs/bench/camera_ceiling.png]
-     [--latent -- HYDRA_OVERRIDES]
+     [--latent [--classifier] [--mpc N --mpc-reward point|from_above|classifier]
+      -- HYDRA_OVERRIDES]
 
 AVID's reward is a classifier on what the camera shows, so a stage no classifier on pixels
 can tell from its near misses is out of every AVID variant's reach. For each camera pitch
@@ -146,6 +147,35 @@ def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
     return float(torch.corrcoef(torch.stack([ra, rb]))[0, 1])
 
 
+Y_BINS_CM = ((-6.0, -2.0), (-2.0, 2.0), (2.0, 6.0))  # in front of / at / behind the cup's axis
+Z_BINS_CM = ((0.0, 3.0), (3.0, 8.0), (8.0, 14.0))  # below / in / above the window
+
+
+def c_grid(data: dict[str, np.ndarray], c: torch.Tensor) -> list[list[float]]:
+    """Median C_1 of the probe frames within 1.5 cm of the cup's axis in x, per (tcp height
+    band, y band): where the classifier is high besides the window (the middle cell)."""
+    off = torch.from_numpy(data["offsets"]) * 100
+    central = off[:, 0].abs() < 1.5
+    grid = []
+    for zlo, zhi in Z_BINS_CM:
+        row = []
+        for ylo, yhi in Y_BINS_CM:
+            m = central & (off[:, 1] >= ylo) & (off[:, 1] < yhi) & (off[:, 2] >= zlo) \
+                & (off[:, 2] < zhi)
+            row.append(round(float(c[m].median()), 2) if bool(m.any()) else float("nan"))
+        grid.append(row)
+    return grid
+
+
+def print_grid(grid: list[list[float]]) -> None:
+    print("median C_1 by tcp height (rows) and y offset from the cup's axis (columns, + is "
+          "away from the camera), |x| < 1.5 cm:\n| height above the cup's bottom | "
+          + " | ".join(f"y {lo:+.0f}..{hi:+.0f} cm" for lo, hi in Y_BINS_CM)
+          + " |\n|---|---|---|---|")
+    for (zlo, zhi), row in zip(Z_BINS_CM, grid, strict=True):
+        print(f"| {zlo:.0f}-{zhi:.0f} cm | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+
+
 def classifier_scores(data: dict[str, np.ndarray], encode, classifiers, alpha: float) -> dict:
     """AVID's C_1 on the probe frames: AUC, insides / near misses above alpha, and the rank
     correlation of log C_1 with minus the distance to the window's centre."""
@@ -155,7 +185,8 @@ def classifier_scores(data: dict[str, np.ndarray], encode, classifiers, alpha: f
     truth = torch.from_numpy(data["labels"]) > 0.5
     dist = (torch.from_numpy(data["offsets"]) - torch.tensor(WINDOW_CENTRE)).norm(dim=-1)
     above = log_c.exp() > alpha
-    return {"auc": round(rank_auc(log_c, truth), 3),
+    return {"grid": c_grid(data, log_c.exp()),
+            "auc": round(rank_auc(log_c, truth), 3),
             "inside_above_alpha": round(float(above[truth].float().mean()), 3),
             "near_miss_above_alpha": round(float(above[~truth].float().mean()), 3),
             "spearman_logc_vs_minus_dist": round(spearman(log_c, -dist), 3),
@@ -363,7 +394,9 @@ def main() -> None:
         rows.append((pitch, res))
         if classifiers is not None:
             cs = classifier_scores(data, encode, classifiers, float(cfg.algorithm.alpha))
+            grid = cs.pop("grid")
             print(f"AVID's C_1 on the probe frames: {cs}", flush=True)
+            print_grid(grid)
         strips.append(np.concatenate(list(data["pixels"][:6]), axis=1))
         print(f"pitch {pitch:4.0f} deg: offset RMSE x/y/z {res['rmse_cm']} cm, predicate "
               f"balanced accuracy {res['balanced_accuracy']} (precision {res['precision']}, "
