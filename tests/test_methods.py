@@ -44,7 +44,7 @@ SIZE = 16
 TARGETS = ((0.3, 0.3), (0.7, 0.7))
 RESULT_KEYS = {"protocol", "method", "task", "preset", "seed", "status", "error",
                "num_stages", "trials", "successes", "success_rate", "wilson_95", "images",
-               "key_presses", "manual_interventions", "wall_time_s", "assumptions"}
+               "key_presses", "manual_interventions", "wall_time_s", "assumptions", "reached"}
 
 
 class ToyStageEnv(EnvBase):
@@ -511,3 +511,23 @@ def test_pixel_cem_is_the_one_cem_and_climbs_the_pixel_reward() -> None:
     plan = cem.plan(torch.zeros(8, 8, 3, dtype=torch.uint8), stage=1)
     assert plan.shape == (3, 4) and plan.abs().max() <= 1
     assert (plan[:, 0] > 0.5).all()
+
+
+def test_reached_counts_a_stage_passed_through_but_not_held() -> None:
+    """results.json / eval.json ``reached``: a trial that got into stage 1 but had left it
+    when the policy moved on counts there and not in ``successes`` (the one rule)."""
+    from avid_rl.learning.evaluate import EvalResult, TrialResult
+
+    def trial(i: int, passed: int, first: list[int]) -> TrialResult:
+        return TrialResult(trial=i, seed=i, stages_passed=passed,
+                           stage_ok=[s < passed for s in range(2)], tries=[1], steps=9,
+                           unrecoverable=False, wall_s=0.0, first_step=first)
+
+    trials = [trial(0, 0, [3, -1]), trial(1, 1, [2, -1]), trial(2, 0, [-1, -1])]
+    res = build_results(method="avid", task="toy", preset="smoke", seed=0, num_stages=2,
+                        trials=trials, budget=DataBudget(),
+                        assumptions=dict.fromkeys(ASSUMPTION_KEYS, True))
+    assert res["successes"] == [1, 0] and res["reached"] == [2, 0]
+    ev = EvalResult(num_stages=2, trials=trials, successes=[1, 0], rates=[1 / 3, 0.0],
+                    intervals=[(0.0, 1.0)] * 2, wall_s=0.0)
+    assert ev.reached == [2, 0] and ev.to_json()["reached"] == [2, 0]

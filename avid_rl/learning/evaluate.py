@@ -128,9 +128,17 @@ class EvalResult:
     training: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
 
+    @property
+    def reached(self) -> list[int]:
+        """Per stage, the trials that reached it (in order) at some step, whether or not it
+        held when the policy left the stage: ``reached - successes`` counts a policy that
+        gets there but does not stop there (a diagnostic; success is :attr:`successes`)."""
+        return [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in self.trials)
+                for i in range(self.num_stages)]
+
     def to_json(self) -> dict[str, Any]:
         return {"num_stages": self.num_stages, "n_trials": len(self.trials),
-                "successes": self.successes, "rates": self.rates,
+                "successes": self.successes, "rates": self.rates, "reached": self.reached,
                 "intervals": [list(iv) for iv in self.intervals], "wall_s": self.wall_s,
                 "training": self.training, "files": self.files,
                 "trials": [{k: v for k, v in asdict(t).items() if k != "frames"}

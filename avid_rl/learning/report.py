@@ -41,7 +41,9 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
     lines += ["## Success (evaluation, no feedback)", "", format_table({method: result}, task=task)]
     lines += [f"Trials: {len(result.trials)} (seeds {result.trials[0].seed}…"
               f"{result.trials[-1].seed}); evaluation wall time {_fmt_time(result.wall_s)}; "
-              f"unrecoverable trials: {sum(t.unrecoverable for t in result.trials)}.", ""]
+              f"unrecoverable trials: {sum(t.unrecoverable for t in result.trials)}. "
+              f"Reached at some step, held or not when left (per stage): "
+              f"{', '.join(map(str, result.reached))}.", ""]
     lines += ["## Supervision and data used in training", "",
               "| quantity | value |", "|---|---|"]
     presses = tr.get("queries")

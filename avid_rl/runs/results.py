@@ -73,6 +73,9 @@ def build_results(*, method: str, task: str, preset: str, seed: int, num_stages:
         "status": status, "error": error, "num_stages": int(num_stages), "trials": n,
         "successes": successes,
         "success_rate": [s / n if n else 0.0 for s in successes],
+        # trials that reached each stage at some step, held or not when left (diagnostic)
+        "reached": [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in trials)
+                    for i in range(num_stages)],
         "wilson_95": [list(wilson_interval(s, n)) for s in successes] if n else [],
         "images": budget.as_dict(), "key_presses": {k: int(v) for k, v in kp.items()},
         "manual_interventions": int(manual_interventions), "wall_time_s": float(wall_time_s),
