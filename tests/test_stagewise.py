@@ -350,3 +350,45 @@ def test_query_schedule() -> None:
     assert query_schedule(5, 0) == []
     with pytest.raises(ValueError):
         query_schedule(0, 2)
+
+
+class PoolRecorder(FixedClassifiers):
+    def fit(self, encode, negatives_pool: torch.Tensor, steps: int) -> None:
+        super().fit(encode, negatives_pool, steps)
+        self.pool = negatives_pool
+
+
+@pytest.mark.parametrize("source", ["all", "pretraining"])
+def test_retraining_pool_source(tmp_path, source: str) -> None:
+    """retrain.pool_source: "all" teaches C that every online frame is a negative (the
+    unqueried frames at the goal included); "pretraining" draws the pool from D only, so
+    online frames are negatives only once labelled (line 14 of Algorithm 1)."""
+    from tensordict import TensorDict
+
+    world = make_toy()[0]
+    n = 20
+    initial = TensorDict({"pixels": torch.full((n, world.image_size, world.image_size, 3), 7,
+                                               dtype=torch.uint8),
+                          "action": torch.zeros(n, world.action_dim),
+                          "episode": torch.zeros(n, dtype=torch.int64),
+                          "step": torch.arange(n)}, batch_size=[n])
+    clf = PoolRecorder(world.num_stages, 0.9)
+    model = CountingModel()
+    tr = StageWiseTrainer(world, model, clf, LineSearchPlanner(model),
+                          AnswerList([False, False, False, False]),
+                          small_cfg(retrain={"model_steps": 1, "classifier_steps": 1,
+                                             "pool_source": source}),
+                          tmp_path / "run", initial_data=initial)
+    assert tr.run_attempt() == "failure" and clf.fits == 1
+    trained_on = model.fit_sizes[0]  # D + the online frames so far
+    assert trained_on > n
+    if source == "all":
+        assert len(clf.pool) == trained_on
+    else:
+        assert len(clf.pool) == n and bool((clf.pool == 7).all())
+    tr.close()
+
+
+def test_bad_pool_source_is_refused() -> None:
+    with pytest.raises(ValueError, match="pool_source"):
+        small_cfg(retrain={"pool_source": "online"})

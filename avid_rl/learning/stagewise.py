@@ -147,6 +147,11 @@ class RetrainConfig:
     classifier_steps: int = 200
     every: int = 1  # retrain on every n-th trigger (1 = the paper: every time)
     pool_size: int = 2000  # frames encoded as the classifiers' negatives pool
+    # where the pool is drawn from: "all" = the pre-training data D and every online frame,
+    # labelled or not (VICE-style: the robot's own attempts are negatives); "pretraining" =
+    # D only, so online frames become negatives only when a person labels them (line 14 of
+    # Algorithm 1) and the unqueried frames at the goal are never taught "not done"
+    pool_source: str = "all"
 
 
 @dataclass
@@ -211,6 +216,9 @@ class AlgorithmConfig:
                              "over the exploration steps)")
         if self.retrain.every < 1:
             raise ValueError(f"retrain.every must be >= 1, got {self.retrain.every}")
+        if self.retrain.pool_source not in ("all", "pretraining"):
+            raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
+                             f"{self.retrain.pool_source!r}")
 
 
 def algorithm_config(**kwargs: Any) -> AlgorithmConfig:
@@ -643,10 +651,15 @@ class StageWiseTrainer:
         frames = self.training_frames()
         if r.model_steps > 0 and frames.shape[0] > 1:
             self.model.fit(frames, r.model_steps)
-        pool = frames
-        if frames.shape[0] > r.pool_size:
-            idx = torch.as_tensor(self.np_rng.choice(frames.shape[0], r.pool_size, replace=False))
-            pool = frames[idx]
+        source = frames
+        if r.pool_source == "pretraining" and self.initial_data is not None \
+                and self.initial_data.shape[0]:
+            source = self.initial_data
+        pool = source
+        if source.shape[0] > r.pool_size:
+            idx = torch.as_tensor(self.np_rng.choice(source.shape[0], r.pool_size,
+                                                     replace=False))
+            pool = source[idx]
         images = pool.get(keys.PIXELS) if pool.shape[0] else self._current[0][None, :0]
         # every stored image (instruction, goal, negatives, pool) is encoded by the encoder
         # just fine-tuned: latents are derived here, never kept

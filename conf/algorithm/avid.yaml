@@ -19,6 +19,8 @@ retrain:
   classifier_steps: 200    # classifier steps per retraining
   every: 1                 # retrain on every n-th trigger (a "no" or K misses)
   pool_size: 2000          # frames encoded as the classifiers' negatives pool
+  pool_source: all         # all: D + every online frame | pretraining: D only (online
+                           # frames count as negatives only once labelled), docs/diagnose.md
 budget:                    # stop at the first one spent; null = unlimited
   images: 3000             # online images (paper: 3015 coffee, 1740 cup retrieval)
   wall_time_s: null
