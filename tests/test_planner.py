@@ -254,3 +254,20 @@ def test_cem_drives_a_transformed_env_rollout() -> None:
     roll = env.rollout(3, policy=cem)
     assert roll["action"].shape == (3, 4) and roll["latent"].shape == (3, 8)
     assert roll["action"].abs().max() <= 1.0
+
+
+def test_action_cost_holds_still_where_the_reward_is_flat() -> None:
+    """planner.action_cost: on a plateau (every latent within 1 of the goal scores the same,
+    as log C does at a goal) the plain CEM's plan wanders; with the cost it stays put."""
+    def plateau(z: torch.Tensor) -> torch.Tensor:
+        return -((z.norm(dim=-1) - 1.0).clamp_min(0.0))
+
+    moves = {}
+    for cost in (0.0, 1.0):
+        cem = LatentCEM(linear_world_model(), plateau, action_dim=A, horizon=3,
+                        num_candidates=300, num_elites=30, iterations=6, init_std=1.0,
+                        seed=0, action_cost=cost)
+        moves[cost] = float(cem.plan(torch.zeros(1, D))[0].abs().max())
+    assert moves[1.0] < 0.1 < moves[0.0], moves
+    with pytest.raises(ValueError, match="action_cost"):
+        LatentCEM(linear_world_model(), plateau, action_dim=A, action_cost=-1.0)

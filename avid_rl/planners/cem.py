@@ -105,6 +105,9 @@ class LatentCEM(LatentPlannerBase):
             or ``"auto"`` (bf16 where the hardware supports it).
         compile: wrap the rollout in ``torch.compile``.
         seed: seeds the planner's own generator (reproducible plans).
+        action_cost: subtracted from each candidate's score times its actions' squared sum
+            (over the horizon and the action dimensions): where the reward is flat, as
+            ``log C`` is at a goal, the plan that holds still wins (0 = none).
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -115,8 +118,12 @@ class LatentCEM(LatentPlannerBase):
                  action_low: float | Sequence[float] = -1.0,
                  action_high: float | Sequence[float] = 1.0, in_key: str = keys.LATENT,
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
-                 compile: bool = False, seed: int | None = None) -> None:
+                 compile: bool = False, seed: int | None = None,
+                 action_cost: float = 0.0) -> None:
         super().__init__(model, action_dim, in_key, out_key)
+        if action_cost < 0:
+            raise ValueError(f"action_cost must be >= 0, got {action_cost}")
+        self.action_cost = float(action_cost)
         check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
                         reward_on)
         self.action_low, self.action_high = action_bounds(action_low, action_high, action_dim)
@@ -310,6 +317,8 @@ class LatentCEM(LatentPlannerBase):
             actions.clamp_(low, high)
             self._rollout_fn(z0, actions.view(B * N, H, A), latents, wts)
             scores = self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3))
+            if self.action_cost:
+                scores = scores - self.action_cost * actions.square().sum((-1, -2))
             elite_idx = scores.topk(K, dim=1).indices  # [B, K]
             elites = actions.gather(1, elite_idx[:, :, None, None].expand(B, K, H, A))
             mean = elites.mean(1)

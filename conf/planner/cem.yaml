@@ -13,6 +13,8 @@ warm_start: true
 reward_on: all                 # all | last
 action_repeat: 1
 keep_mean: true
+action_cost: 0.0               # score -= cost * sum of squared actions: hold still where the
+                               # reward is flat (at a goal); docs/diagnose.md
 action_low: -1.0
 action_high: 1.0
 fused: true
