@@ -194,6 +194,62 @@ def classifier_scores(data: dict[str, np.ndarray], encode, classifiers, alpha: f
             "median_c_near_miss": round(float(log_c[~truth].exp().median()), 3)}
 
 
+def demo_profile(collected, encode, classifiers, before: int = 9,
+                 after: int = 2) -> dict[int, float]:
+    """Median C_1 along the scripted *robot* demos, by steps from each demo's stage-1 frame
+    (-k: k steps before it): the slope a planner coming from above has to follow."""
+    from avid_rl import keys
+    from avid_rl.runs.phases import load_dataset
+
+    frames = load_dataset(collected, "robot_demos").frames
+    ins, ep, px = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE), frames.get(keys.PIXELS)
+    values: dict[int, list[float]] = {}
+    with torch.no_grad():
+        for e in torch.unique(ep).tolist():
+            idx = (ep == e).nonzero().flatten()
+            hit = (ins[idx] == 1).nonzero().flatten()
+            if not len(hit):
+                continue
+            c = classifiers.prob(encode(px[idx]), 1)
+            for k in range(-before, after + 1):
+                if 0 <= int(hit[0]) + k < len(idx):
+                    values.setdefault(k, []).append(float(c[int(hit[0]) + k]))
+    return {k: round(float(np.median(v)), 2) for k, v in sorted(values.items())}
+
+
+def load_run(run_dir: str, model, classifiers):
+    """Copies of ``model`` and ``classifiers`` with a main-job run's trained state (its
+    ``train/checkpoint.pt``: after Algorithm 1's online feedback and retraining)."""
+    import copy
+    from pathlib import Path
+
+    from avid_rl.learning.stagewise import load_checkpoint
+
+    ck = load_checkpoint(Path(run_dir) / "train")
+    model, classifiers = copy.deepcopy(model), copy.deepcopy(classifiers)
+    model.load_state_dict(ck["model"])
+    classifiers.load_state_dict(ck["classifiers"])
+    return model, classifiers
+
+
+def with_near_goal_labels(classifiers, data: dict[str, np.ndarray], n: int, encode,
+                          steps: int):
+    """A copy of AVID's classifiers whose C_1 is refit with ``n`` labelled probe frames
+    added (insides as positives, near misses as negatives): what ``n`` key presses near
+    the goal would give it, if every one landed there."""
+    import copy
+
+    c = copy.deepcopy(classifiers)
+    px = torch.from_numpy(data["pixels"][:n])
+    inside = torch.from_numpy(data["labels"][:n]) > 0.5
+    if bool(inside.any()):
+        c.add_positives(1, px[inside])
+    if bool((~inside).any()):
+        c.add_negatives(1, px[~inside])
+    c.fit(encode=encode, steps=steps, stages=[1])
+    return c
+
+
 WINDOW_CENTRE = (0.0, 0.0, 0.055)  # reach's stage 1: on the cup's axis, 5.5 cm up
 CLEAR_HEIGHT = 0.11  # tcp height (above the cup's bottom) at which the fingers clear its rim
 
@@ -342,6 +398,13 @@ def main() -> None:
                         "or AVID's log C_1 (needs --classifier)")
     p.add_argument("--classifier", action="store_true",
                    help="with --latent: score the config's C_1 on the probe frames")
+    p.add_argument("--after", metavar="RUN_DIR",
+                   help="with --classifier: also score the model and classifiers a main-job "
+                        "run of the same config ended with (RUN_DIR/train/checkpoint.pt)")
+    p.add_argument("--labels", type=int, nargs="+", default=[], metavar="N",
+                   help="with --classifier: refit C_1 with N labelled probe frames (of the "
+                        "first 80 %%) added and score it on the held-out 20 %% (and plan "
+                        "on it with --mpc-reward classifier)")
     p.add_argument("overrides", nargs="*", help="with --latent: Hydra overrides (after --)")
     args = p.parse_args()
     from avid_rl.threads import configure_threads
@@ -350,6 +413,10 @@ def main() -> None:
         raise SystemExit("--mpc and --classifier work on the config's latent: add --latent")
     if args.mpc_reward == "classifier" and not args.classifier:
         raise SystemExit("--mpc-reward classifier plans on C_1: add --classifier")
+    if (args.labels or args.after) and not args.classifier:
+        raise SystemExit("--labels and --after score AVID's C_1: add --classifier")
+    if any(n < 1 or n > 0.8 * args.frames for n in args.labels):
+        raise SystemExit(f"--labels must be in 1..{int(0.8 * args.frames)} (80 % of --frames)")
     encode, sim, classifiers = None, None, None
     if args.latent:
         from pathlib import Path
@@ -393,20 +460,42 @@ def main() -> None:
                else supervised_ceiling(data, args.steps))
         rows.append((pitch, res))
         if classifiers is not None:
-            cs = classifier_scores(data, encode, classifiers, float(cfg.algorithm.alpha))
-            grid = cs.pop("grid")
-            print(f"AVID's C_1 on the probe frames: {cs}", flush=True)
-            print_grid(grid)
+            trained = [("before feedback", model, classifiers)]
+            if args.after:
+                trained.append((f"after {args.after}", *load_run(args.after, model,
+                                                                  classifiers)))
+            for what, m, c in trained:
+                cs = classifier_scores(data, m.encode, c, float(cfg.algorithm.alpha))
+                grid = cs.pop("grid")
+                print(f"AVID's C_1 ({what}) on the probe frames: {cs}", flush=True)
+                print_grid(grid)
+                print(f"AVID's C_1 ({what}) along the scripted robot demos, median by steps "
+                      f"from the stage-1 frame: {demo_profile(collected, m.encode, c)}",
+                      flush=True)
         strips.append(np.concatenate(list(data["pixels"][:6]), axis=1))
         print(f"pitch {pitch:4.0f} deg: offset RMSE x/y/z {res['rmse_cm']} cm, predicate "
               f"balanced accuracy {res['balanced_accuracy']} (precision {res['precision']}, "
               f"recall {res['recall']}); render {t1 - t0:.0f} s, "
               f"{'latent probe' if args.latent else 'train'} "
               f"{time.perf_counter() - t1:.0f} s", flush=True)
-    if args.mpc:
+    runs = [("", classifiers)]
+    if args.labels:
+        cut = int(0.8 * len(data["pixels"]))
+        held = {k: v[cut:] for k, v in data.items()}
+        alpha = float(cfg.algorithm.alpha)
+        runs = []
+        for n in [0, *args.labels]:
+            c = classifiers if n == 0 else with_near_goal_labels(
+                classifiers, data, n, encode, int(cfg.classifier.train.steps))
+            cs = classifier_scores(held, encode, c, alpha)
+            grid = cs.pop("grid")
+            print(f"C_1 with {n} near-goal labels, held-out probe frames: {cs}", flush=True)
+            print_grid(grid)
+            runs.append((f" ({n} near-goal labels)", c))
+    for what, c in runs if args.mpc else []:
         mpc = sharp_reward_mpc(cfg, data, model, collected, args.mpc, args.mpc_steps,
-                               args.mpc_reward, classifiers)
-        print(f"latent MPC on the sharp probe reward, {args.mpc_reward} "
+                               args.mpc_reward, c)
+        print(f"latent MPC on the {args.mpc_reward} reward{what} "
               f"({mpc['starts']} starts, {mpc['steps']} "
               f"steps): reached stage 1 in {mpc['reached']}, holds at the end in "
               f"{mpc['holds_at_end']} (stopped on C_1 > alpha: {mpc['stopped']}), median "
@@ -414,6 +503,8 @@ def main() -> None:
               f"tcp - cup offset x/y/z {mpc['median_final_offset_cm']} cm (window: 0, 0, "
               f"3-8), unrecoverable {mpc['unrecoverable']}",
               flush=True)
+        if args.mpc_reward != "classifier":
+            break
     print("\n| camera pitch (deg down) | tcp-cup RMSE x / y / z (cm) | at_cup balanced accuracy "
           "| precision | recall |\n|---|---|---|---|---|")
     for pitch, r in rows:
@@ -432,6 +523,8 @@ def main() -> None:
     if args.latent:
         mpc_args = f" --mpc {args.mpc} --mpc-reward {args.mpc_reward}" if args.mpc else ""
         mpc_args += " --classifier" if args.classifier else ""
+        mpc_args += f" --labels {' '.join(map(str, args.labels))}" if args.labels else ""
+        mpc_args += f" --after {args.after}" if args.after else ""
         rerun += f"--frames {args.frames} --latent{mpc_args} -- {' '.join(args.overrides)}"
     else:
         rerun += (f"--pitches {' '.join(f'{v:g}' for v in args.pitches)} --frames {args.frames} "
