@@ -392,3 +392,30 @@ def test_retraining_pool_source(tmp_path, source: str) -> None:
 def test_bad_pool_source_is_refused() -> None:
     with pytest.raises(ValueError, match="pool_source"):
         small_cfg(retrain={"pool_source": "online"})
+
+
+class TargetRecorder(FixedClassifiers):
+    def __init__(self, num_stages: int, level: float) -> None:
+        super().__init__(num_stages, level)
+        self.added: list[tuple[int, int, list[float] | None]] = []
+
+    def add_positives(self, stage: int, images: torch.Tensor, targets=None) -> None:
+        self.added.append((stage, len(images),
+                           None if targets is None else [round(float(t), 3) for t in targets]))
+
+
+def test_hindsight_positives_label_the_approach_to_a_confirmed_goal(tmp_path) -> None:
+    """algorithm.hindsight_positives: after a "yes", the robot's own frames just before the
+    goal frame (this episode, planned towards this stage) are added as soft positives,
+    the k-th one before with target decay**k; the paper's setting adds only the goal."""
+    world = make_toy()[0]
+    model = CountingModel()
+    for w, expected in ((0, [(1, 1, None)]), (3, [(1, 1, None), (1, 3, [0.7, 0.49, 0.343])])):
+        clf = TargetRecorder(world.num_stages, 0.9)
+        tr = StageWiseTrainer(world, model, clf, LineSearchPlanner(model), AnswerList([True]),
+                              small_cfg(hindsight_positives=w), tmp_path / f"run{w}")
+        assert tr.run_attempt() == "success"
+        assert clf.added == expected
+        tr.close()
+    with pytest.raises(ValueError, match="hindsight"):
+        small_cfg(hindsight_decay=0.0)

@@ -191,6 +191,12 @@ class AlgorithmConfig:
     reset_after_failure: bool = True  # after a "no", reset with C_{stage-1} (paper §IV-B text)
     reverse: bool = True  # run the algorithm in reverse after the last stage
     reliable_passes: int = 2  # stop after this many consecutive clean forward passes
+    # After a confirmed success, the robot's own frames this many steps before it (same
+    # episode, planned towards the same stage) become soft positives decay**k for C_stage:
+    # the slope along the approach the planner actually takes, which a "no" elsewhere does
+    # not undo (0 = the paper; needs classifiers whose add_positives takes ``targets``)
+    hindsight_positives: int = 0
+    hindsight_decay: float = 0.7
     seed: int = 0
     progress: bool = True
     retrain: RetrainConfig = field(default_factory=RetrainConfig)
@@ -216,6 +222,9 @@ class AlgorithmConfig:
                              "over the exploration steps)")
         if self.retrain.every < 1:
             raise ValueError(f"retrain.every must be >= 1, got {self.retrain.every}")
+        if self.hindsight_positives < 0 or not 0.0 < self.hindsight_decay <= 1.0:
+            raise ValueError(f"need hindsight_positives >= 0 and hindsight_decay in (0, 1], "
+                             f"got {self.hindsight_positives}, {self.hindsight_decay}")
         if self.retrain.pool_source not in ("all", "pretraining"):
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
@@ -481,6 +490,7 @@ class StageWiseTrainer:
                 if success:
                     outcome = "success"
                     self._label_current(goal, positive=True)
+                    self._hindsight_positives(goal)
                 else:
                     outcome = "failure"
                     if not self.reverse:
@@ -607,6 +617,23 @@ class StageWiseTrainer:
             self.negative_images.setdefault(stage, []).append(pixels.clone())
             self.classifiers.add_negatives(stage, pixels[None])
             self._current_label = 0
+
+    def _hindsight_positives(self, stage: int) -> None:
+        """The frames that led to a confirmed success, as soft positives (see
+        ``AlgorithmConfig.hindsight_positives``): k steps before it, target decay**k."""
+        w = int(self.cfg.hindsight_positives)
+        if w <= 0:
+            return
+        frames = self.online_frames()
+        if not frames.shape[0]:
+            return
+        mine = (frames.get(keys.EPISODE) == self.counters["episode"]) \
+            & (frames.get(keys.STAGE) == int(stage))
+        idx = torch.nonzero(mine).flatten()[-w:].flip(0)  # the most recent first: k = 1, 2..
+        if not len(idx):
+            return
+        targets = self.cfg.hindsight_decay ** torch.arange(1, len(idx) + 1, dtype=torch.float32)
+        self.classifiers.add_positives(stage, frames.get(keys.PIXELS)[idx], targets=targets)
 
     def _env_step(self, action: torch.Tensor, goal: int) -> None:
         self._commit_current(action=action, goal=goal)

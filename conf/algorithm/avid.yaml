@@ -11,6 +11,8 @@ explore_scale: 0.5         # random action magnitude
 explore_negatives: true    # EXPLORE frames answered "no" become negatives too
 reset_after_failure: true  # after a "no", reset with C_{stage-1} (paper §IV-B text)
 reverse: true              # after the last stage, run the algorithm in reverse to stage 0
+hindsight_positives: 0     # after a "yes", the robot's k-th frame before it becomes a soft
+hindsight_decay: 0.7       # positive decay**k for that stage (0 = the paper), diagnose.md
 reliable_passes: 2         # stop after this many consecutive clean forward passes
 seed: ${seed}
 progress: true
