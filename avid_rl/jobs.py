@@ -83,7 +83,9 @@ def check_resumable(cfg: DictConfig, train_dir: Path) -> None:
     def free(key: str) -> bool:
         return any(key == p or key.startswith(p + ".") for p in RESUME_MAY_CHANGE)
 
-    now = {k: v for k, v in _flat(to_plain(cfg)).items() if not free(k)}
+    # through JSON, so that what is compared is what is saved (tuples, paths, numbers)
+    now = json.loads(json.dumps({k: v for k, v in _flat(to_plain(cfg)).items()
+                                 if not free(k)}, default=str))
     saved_path = train_dir / RUN_CONFIG
     if (train_dir / CHECKPOINT).is_file() and saved_path.is_file():
         saved = json.loads(saved_path.read_text())
