@@ -115,6 +115,14 @@ class TrialResult:
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
 
 
+def reached_counts(trials: list[TrialResult], num_stages: int) -> list[int]:
+    """Per stage, the trials that reached it (in order) at some step, whether or not it
+    held when the policy left the stage: ``reached - successes`` counts a policy that gets
+    there but does not stop there."""
+    return [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in trials)
+            for i in range(num_stages)]
+
+
 @dataclass
 class EvalResult:
     """Per-stage cumulative success over the trials, with intervals and counters."""
@@ -130,11 +138,9 @@ class EvalResult:
 
     @property
     def reached(self) -> list[int]:
-        """Per stage, the trials that reached it (in order) at some step, whether or not it
-        held when the policy left the stage: ``reached - successes`` counts a policy that
-        gets there but does not stop there (a diagnostic; success is :attr:`successes`)."""
-        return [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in self.trials)
-                for i in range(self.num_stages)]
+        """:func:`reached_counts` of these trials (a diagnostic; success is
+        :attr:`successes`)."""
+        return reached_counts(self.trials, self.num_stages)
 
     def to_json(self) -> dict[str, Any]:
         return {"num_stages": self.num_stages, "n_trials": len(self.trials),

@@ -624,16 +624,21 @@ class StageWiseTrainer:
         w = int(self.cfg.hindsight_positives)
         if w <= 0:
             return
-        frames = self.online_frames()
-        if not frames.shape[0]:
+        # newest first, and only as far back as needed: the episode is at the data's end
+        parts = [*self._chunks, *([torch.stack(self._pending)] if self._pending else [])]
+        found: list[torch.Tensor] = []
+        for part in reversed(parts):
+            mine = (part.get(keys.EPISODE) == self.counters["episode"]) \
+                & (part.get(keys.STAGE) == int(stage))
+            idx = torch.nonzero(mine).flatten().flip(0)[:w - len(found)]
+            found += list(part.get(keys.PIXELS)[idx].unbind(0))
+            if len(found) >= w or not bool((part.get(keys.EPISODE)
+                                            == self.counters["episode"]).all()):
+                break  # enough, or this part holds the episode's start
+        if not found:
             return
-        mine = (frames.get(keys.EPISODE) == self.counters["episode"]) \
-            & (frames.get(keys.STAGE) == int(stage))
-        idx = torch.nonzero(mine).flatten()[-w:].flip(0)  # the most recent first: k = 1, 2..
-        if not len(idx):
-            return
-        targets = self.cfg.hindsight_decay ** torch.arange(1, len(idx) + 1, dtype=torch.float32)
-        self.classifiers.add_positives(stage, frames.get(keys.PIXELS)[idx], targets=targets)
+        targets = self.cfg.hindsight_decay ** torch.arange(1, len(found) + 1, dtype=torch.float32)
+        self.classifiers.add_positives(stage, torch.stack(found), targets=targets)
 
     def _env_step(self, action: torch.Tensor, goal: int) -> None:
         self._commit_current(action=action, goal=goal)

@@ -21,6 +21,7 @@ from avid_rl.files import atomic_write_text
 from avid_rl.learning.evaluate import (
     PROTOCOL_VERSION,
     TrialResult,
+    reached_counts,
     wilson_interval,
     write_trials_csv,
 )
@@ -74,8 +75,7 @@ def build_results(*, method: str, task: str, preset: str, seed: int, num_stages:
         "successes": successes,
         "success_rate": [s / n if n else 0.0 for s in successes],
         # trials that reached each stage at some step, held or not when left (diagnostic)
-        "reached": [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in trials)
-                    for i in range(num_stages)],
+        "reached": reached_counts(list(trials), num_stages),
         "wilson_95": [list(wilson_interval(s, n)) for s in successes] if n else [],
         "images": budget.as_dict(), "key_presses": {k: int(v) for k, v in kp.items()},
         "manual_interventions": int(manual_interventions), "wall_time_s": float(wall_time_s),
