@@ -389,6 +389,32 @@ def test_retraining_pool_source(tmp_path, source: str) -> None:
     tr.close()
 
 
+class RestartRecorder(FixedClassifiers):
+    def fit(self, encode, negatives_pool: torch.Tensor, steps: int,
+            restart: bool = False) -> None:
+        super().fit(encode, negatives_pool, steps)
+        self.restarts = [*getattr(self, "restarts", []), restart]
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_retraining_restarts_the_classifiers_when_asked(tmp_path, restart: bool) -> None:
+    """retrain.classifier_restart: every retraining draws the heads afresh instead of
+    fine-tuning the last ones; classifiers that cannot restart are refused up front."""
+    world = make_toy()[0]
+    cfg = small_cfg(retrain={"model_steps": 1, "classifier_steps": 1,
+                             "classifier_restart": restart})
+    clf = RestartRecorder(world.num_stages, 0.9)
+    tr = StageWiseTrainer(world, CountingModel(), clf, LineSearchPlanner(CountingModel()),
+                          AnswerList([False] * 4), cfg, tmp_path / "run")
+    assert tr.run_attempt() == "failure" and clf.restarts == [restart]
+    tr.close()
+    if restart:
+        with pytest.raises(ValueError, match="classifier_restart.*FixedClassifiers"):
+            StageWiseTrainer(world, CountingModel(), FixedClassifiers(world.num_stages, 0.9),
+                             LineSearchPlanner(CountingModel()), AnswerList([]), cfg,
+                             tmp_path / "run2")
+
+
 def test_bad_pool_source_is_refused() -> None:
     with pytest.raises(ValueError, match="pool_source"):
         small_cfg(retrain={"pool_source": "online"})

@@ -488,3 +488,27 @@ def test_hard_negative_mining_lowers_c_on_near_misses() -> None:
 def test_bad_negative_sampling_is_refused(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         StageClassifiers(num_stages=1, latent_dim=4, **kwargs)
+
+
+def test_restart_makes_a_refit_independent_of_the_heads_before() -> None:
+    """fit(restart=True) draws the heads afresh: a refit after many earlier ones gives the
+    same C as one after a single fit (same data, same sampler state), where fine-tuning
+    carries every earlier step over (algorithm.retrain.classifier_restart)."""
+    pos, near, background = _near_miss_set(0)
+
+    def trained(extra_fits: int) -> StageClassifiers:
+        c = StageClassifiers(num_stages=1, latent_dim=4, hidden=[16], steps=200, seed=0)
+        c.add_positives(1, pos)
+        c.set_background(background)
+        for _ in range(1 + extra_fits):
+            c.fit(stages=[1])
+        return c
+
+    probe = torch.cat([pos, near])
+    for restart, same in ((True, True), (False, False)):
+        once, many = trained(0), trained(4)
+        many.generator.set_state(once.generator.get_state())
+        once.fit(stages=[1], restart=restart)
+        many.fit(stages=[1], restart=restart)
+        with torch.no_grad():
+            assert torch.allclose(once.prob(probe, 1), many.prob(probe, 1)) == same

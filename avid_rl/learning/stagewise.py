@@ -20,6 +20,7 @@ The trainer checkpoints after every attempt; a killed run resumes from there exa
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import os
@@ -152,6 +153,9 @@ class RetrainConfig:
     # D only, so online frames become negatives only when a person labels them (line 14 of
     # Algorithm 1) and the unqueried frames at the goal are never taught "not done"
     pool_source: str = "all"
+    # draw the classifiers' heads afresh at every retraining (False = fine-tune the last
+    # ones, whose steps then add up over the run and overfit the instruction images)
+    classifier_restart: bool = False
 
 
 @dataclass
@@ -376,6 +380,10 @@ class StageWiseTrainer:
         self.action_dim = int(env.action_dim)
         if self.num_stages < 1:
             raise ValueError(f"env.num_stages must be >= 1, got {self.num_stages}")
+        if cfg.retrain.classifier_restart \
+                and "restart" not in inspect.signature(classifiers.fit).parameters:
+            raise ValueError(f"retrain.classifier_restart needs classifiers whose fit() takes "
+                             f"restart=; {type(classifiers).__name__} does not")
         self.np_rng = np.random.default_rng(cfg.seed)
         self._chunks: list[TensorDict] = []
         self._pending: list[TensorDict] = []
@@ -695,8 +703,9 @@ class StageWiseTrainer:
         images = pool.get(keys.PIXELS) if pool.shape[0] else self._current[0][None, :0]
         # every stored image (instruction, goal, negatives, pool) is encoded by the encoder
         # just fine-tuned: latents are derived here, never kept
+        restart = {"restart": True} if r.classifier_restart else {}
         losses = self.classifiers.fit(encode=self.model.encode, negatives_pool=images,
-                                      steps=r.classifier_steps)
+                                      steps=r.classifier_steps, **restart)
         self._obs_fresh = False  # the env's latent / reward of this frame predate the update
         c["retrains"] += 1
         if self.logger is not None and isinstance(losses, dict):

@@ -91,7 +91,7 @@ class StageClassifiers(nn.Module):
         # any, which a uniform draw over thousands of background frames would rarely pick
         self.hard_negatives = int(hard_negatives)
         self.labelled_negative_share = float(labelled_negative_share)
-        self.head_kind = head
+        self.head_kind, self.hidden = head, list(hidden)
         self.metric_rank = int(metric_rank or latent_dim)
         self.num_stages, self.latent_dim = int(num_stages), int(latent_dim)
         self.lr, self.weight_decay, self.batch_size = lr, weight_decay, int(batch_size)
@@ -103,7 +103,7 @@ class StageClassifiers(nn.Module):
         # cache must get the same classifiers)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.heads = nn.ModuleList(self._head(list(hidden)) for _ in range(num_stages + 1))
+            self.heads = nn.ModuleList(self._head(self.hidden) for _ in range(num_stages + 1))
         # per-head input standardisation, set by fit() from that head's training set: the
         # latent scale is arbitrary (early in training the KL keeps it tiny)
         self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
@@ -216,11 +216,14 @@ class StageClassifiers(nn.Module):
 
     def fit(self, encode: Encoder | None = None, steps: int | None = None,
             negatives_pool: torch.Tensor | None = None,
-            stages: Sequence[int] | None = None) -> dict[int, float]:
+            stages: Sequence[int] | None = None, restart: bool = False) -> dict[int, float]:
         """Retrain C_0..C_S (or ``stages``) on the stored images encoded by ``encode`` now.
 
         A classifier with no positives or no negatives is left untouched (and reported as
         ``nan``). ``negatives_pool`` (images) is a shortcut for ``set_background`` first.
+        ``restart`` draws each fitted head afresh first, so its training steps do not add up
+        over refits: fine-tuned refit after refit, a head fits the few instruction images
+        ever more tightly and falls on the robot's own goal frames (docs/diagnose.md).
         """
         if negatives_pool is not None:
             self.set_background(negatives_pool)
@@ -254,9 +257,18 @@ class StageClassifiers(nn.Module):
                 continue
             pos, neg = pos[0].to(device), torch.cat(neg).to(device)
             lab = labelled[0].to(device) if labelled else None
+            if restart:
+                self._restart_head(int(stage), device)
             losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps,
                                                 self._targets(stage).to(device), lab)
         return losses
+
+    def _restart_head(self, stage: int, device: torch.device) -> None:
+        # seeded from the sampler's generator, so a resumed run restarts as an unbroken one
+        seed = int(torch.randint(2**62, (1,), generator=self.generator))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.heads[stage] = self._head(self.hidden).to(device)
 
     def _targets(self, stage: int) -> torch.Tensor:
         if self.positive_targets[stage] is not None:

@@ -23,6 +23,8 @@ retrain:
   pool_size: 2000          # frames encoded as the classifiers' negatives pool
   pool_source: all         # all: D + every online frame | pretraining: D only (online
                            # frames count as negatives only once labelled), docs/diagnose.md
+  classifier_restart: false  # draw the heads afresh at each retraining (false: fine-tune,
+                             # steps add up over the run), docs/diagnose.md
 budget:                    # stop at the first one spent; null = unlimited
   images: 3000             # online images (paper: 3015 coffee, 1740 cup retrieval)
   wall_time_s: null
