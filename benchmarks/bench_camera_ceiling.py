@@ -232,6 +232,30 @@ def load_run(run_dir: str, model, classifiers):
     return model, classifiers
 
 
+def replayed_refits(before, after, encode, fits: int, steps: int, restart_steps: int):
+    """The pre-feedback C_1 refit, offline, on what a run ended with (its positives, its
+    labelled negatives, its last negatives pool), in the ways Algorithm 1 could refit it:
+    ``fits`` fine-tunes of ``steps`` each with and without the run's new labels, one
+    fine-tune, and one restart from fresh heads. Splits the labels from the step count."""
+    import copy
+
+    def refit(with_labels: bool, n: int, n_steps: int, restart: bool = False):
+        c = copy.deepcopy(before)
+        if with_labels:
+            c.set_extra_state(copy.deepcopy(after.get_extra_state()))
+        else:
+            c.set_background(after.background)
+        for _ in range(n):
+            c.fit(encode=encode, steps=n_steps, stages=[1], restart=restart)
+        return c
+
+    return [(f"the run's labels, 1 fine-tune x {steps} steps", refit(True, 1, steps)),
+            (f"the run's labels, {fits} fine-tunes x {steps}", refit(True, fits, steps)),
+            (f"no new labels, {fits} fine-tunes x {steps}", refit(False, fits, steps)),
+            (f"the run's labels, {fits} restarts x {restart_steps}",
+             refit(True, fits, restart_steps, restart=True))]
+
+
 def with_near_goal_labels(classifiers, data: dict[str, np.ndarray], n: int, encode,
                           steps: int):
     """A copy of AVID's classifiers whose C_1 is refit with ``n`` labelled probe frames
@@ -401,6 +425,10 @@ def main() -> None:
     p.add_argument("--after", metavar="RUN_DIR",
                    help="with --classifier: also score the model and classifiers a main-job "
                         "run of the same config ended with (RUN_DIR/train/checkpoint.pt)")
+    p.add_argument("--refits", type=int, default=0, metavar="N",
+                   help="with --after: also refit the pre-feedback C_1 offline on the run's "
+                        "final training set, N fine-tunes of retrain.classifier_steps with "
+                        "and without its labels, and N restarts of classifier.train.steps")
     p.add_argument("--labels", type=int, nargs="+", default=[], metavar="N",
                    help="with --classifier: refit C_1 with N labelled probe frames (of the "
                         "first 80 %%) added and score it on the held-out 20 %% (and plan "
@@ -415,6 +443,8 @@ def main() -> None:
         raise SystemExit("--mpc-reward classifier plans on C_1: add --classifier")
     if (args.labels or args.after) and not args.classifier:
         raise SystemExit("--labels and --after score AVID's C_1: add --classifier")
+    if args.refits and not args.after:
+        raise SystemExit("--refits replays a run's refits: add --after RUN_DIR")
     if any(n < 1 or n > 0.8 * args.frames for n in args.labels):
         raise SystemExit(f"--labels must be in 1..{int(0.8 * args.frames)} (80 % of --frames)")
     encode, sim, classifiers = None, None, None
@@ -464,6 +494,13 @@ def main() -> None:
             if args.after:
                 trained.append((f"after {args.after}", *load_run(args.after, model,
                                                                   classifiers)))
+            if args.refits:
+                end_model, end_classifiers = trained[-1][1:]
+                trained += [(f"refit offline: {what}", end_model, c) for what, c in
+                            replayed_refits(classifiers, end_classifiers, end_model.encode,
+                                            args.refits,
+                                            int(cfg.algorithm.retrain.classifier_steps),
+                                            int(cfg.classifier.train.steps))]
             for what, m, c in trained:
                 cs = classifier_scores(data, m.encode, c, float(cfg.algorithm.alpha))
                 grid = cs.pop("grid")
@@ -525,6 +562,7 @@ def main() -> None:
         mpc_args += " --classifier" if args.classifier else ""
         mpc_args += f" --labels {' '.join(map(str, args.labels))}" if args.labels else ""
         mpc_args += f" --after {args.after}" if args.after else ""
+        mpc_args += f" --refits {args.refits}" if args.refits else ""
         rerun += f"--frames {args.frames} --latent{mpc_args} -- {' '.join(args.overrides)}"
     else:
         rerun += (f"--pitches {' '.join(f'{v:g}' for v in args.pitches)} --frames {args.frames} "
