@@ -235,8 +235,9 @@ def load_run(run_dir: str, model, classifiers):
 def replayed_refits(before, after, encode, fits: int, steps: int, restart_steps: int):
     """The pre-feedback C_1 refit, offline, on what a run ended with (its positives, its
     labelled negatives, its last negatives pool), in the ways Algorithm 1 could refit it:
-    ``fits`` fine-tunes of ``steps`` each with and without the run's new labels, one
-    fine-tune, and one restart from fresh heads. Splits the labels from the step count."""
+    one fine-tune of ``steps``, ``fits`` fine-tunes with and without the run's new labels,
+    and ``fits`` restarts from fresh heads (as that many retrainings would draw them).
+    Splits the labels from the step count."""
     import copy
 
     def refit(with_labels: bool, n: int, n_steps: int, restart: bool = False):
