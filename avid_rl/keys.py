@@ -14,6 +14,12 @@ REWARD = "reward"  # float32 [..., 1]
 GOAL_STAGE = "goal_stage"
 STAGE = "stage"  # int64 [..., 1]: highest stage reached so far (0 = none)
 STATE = "state"  # sub-tensordict of privileged simulator state
+# The robot's own sensor readings among the STATE entries: the tcp position (forward
+# kinematics of the joint encoders) and the finger closure (the gripper's encoder). A real
+# Sawyer reports both; neither says where any object is. They are the only STATE entries a
+# learned component may read, and only as training targets of the world model's
+# ``proprio`` head (never as an input, never in a reward).
+PROPRIO = ("ee_pos", "grip")
 PREDICATES = ("state", "predicates")  # bool [..., S]: stage i's predicate holds now
 DONE = "done"
 TERMINATED = "terminated"

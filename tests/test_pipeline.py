@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from avid_rl import config_dir
 from avid_rl.jobs import run_job
@@ -51,6 +52,24 @@ def test_phase_keys_follow_their_inputs(tmp_path: Path) -> None:
         other_model, PHASE_INPUTS["world_model"])
     assert phase_key(base, PHASE_INPUTS["translator"]) == phase_key(
         other_model, PHASE_INPUTS["translator"])
+
+
+def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Path) -> None:
+    """Adding an off-by-default option must not retrain every cached world model."""
+    base = smoke_cfg(tmp_path)
+    wm = PHASE_INPUTS["world_model"]
+    without = OmegaConf.to_container(base, resolve=False)
+    del without["world_model"]["build"]["proprio_dim"]
+    for key in ("proprio", "proprio_keys"):
+        del without["world_model"]["train"][key]
+    assert phase_key(base, wm) == phase_key(OmegaConf.create(without), wm)
+    keys_only = smoke_cfg(tmp_path, "world_model.train.proprio_keys=[grip]")
+    assert phase_key(keys_only, wm) == phase_key(base, wm)  # a no-op while proprio is off
+    on = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4", "world_model.train.proprio=1")
+    assert phase_key(on, wm) != phase_key(base, wm)
+    on_grip = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4",
+                        "world_model.train.proprio=1", "world_model.train.proprio_keys=[grip]")
+    assert phase_key(on_grip, wm) != phase_key(on, wm)
 
 
 def test_unknown_job_is_named(tmp_path: Path) -> None:

@@ -16,7 +16,8 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 from torchrl.objectives import LossModule
 
-from avid_rl.data.storage import save_frames
+from avid_rl import keys
+from avid_rl.data.storage import FrameDataset, save_frames
 from avid_rl.testing import moving_square_dataset
 from avid_rl.world_model import (
     ClassifierReward,
@@ -32,7 +33,7 @@ from avid_rl.world_model import (
     precision_recall,
     train_world_model,
 )
-from avid_rl.world_model.loss import median_frame
+from avid_rl.world_model.loss import median_frame, proprio_readings
 from avid_rl.world_model.model import pixels_to_float
 from avid_rl.world_model.train import sample_sequences
 
@@ -119,6 +120,51 @@ def test_inverse_dynamics_term_trains_the_encoder_through_the_inverse_head(squar
     assert "loss_inverse_dynamics" not in WorldModelLoss(m)(seqs).keys()  # off by default
     with pytest.raises(ValueError, match="world_model.build.inverse_head=true"):
         WorldModelLoss(WorldModel(**SMALL), inverse_dynamics=1.0)
+
+
+def _with_sensors(data: FrameDataset) -> FrameDataset:
+    """The squares with the robot's sensor readings: the square's position and its colour."""
+    frames = data.frames.clone()
+    state = frames.get(keys.STATE)
+    xy = state.get("xy")
+    state.set("ee_pos", torch.cat([xy, torch.zeros_like(xy[:, :1])], -1))
+    state.set("grip", state.get("red").float().unsqueeze(-1))
+    return FrameDataset(frames, data.meta)
+
+
+def test_proprio_head_asks_the_latent_for_the_robots_own_readings(squares, tmp_path: Path
+                                                                   ) -> None:
+    data = _with_sensors(squares)
+    m = WorldModel(**SMALL, proprio_dim=4)
+    out = train_world_model(m, data, {**TRAIN, "steps": 30, "proprio": 10.0}, tmp_path)
+    assert "loss_proprio" in out and out["loss_proprio"] > 0
+    seqs = sample_sequences(data.sequence_buffer(5, 20), 4, 5)
+    readings = proprio_readings(seqs, keys.PROPRIO)
+    loss = WorldModelLoss(m, proprio=10.0, proprio_mean=readings.mean((0, 1)),
+                          proprio_std=readings.std((0, 1)))
+    m.zero_grad()
+    loss(seqs)["loss_proprio"].backward()
+    assert m.encoder_net.head.weight.grad.abs().sum() > 0  # the latent is asked to keep them
+    assert m.decoder_net.fc.weight.grad is None
+    # the head is only a target: the encoder reads pixels alone, and a model without
+    # proprio_dim keeps its old config (old checkpoints still match)
+    assert "proprio_dim" not in WorldModel(**SMALL).config
+    assert load_world_model(tmp_path / "world_model.pt").proprio_net is not None
+
+
+@pytest.mark.parametrize("names, match", [(("cup_pos",), "privileged state"),
+                                           (("ee_pos", "cup_grasped"), "privileged state")])
+def test_proprio_refuses_state_that_is_not_the_robots_own_sensors(squares, tmp_path: Path,
+                                                                   names, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        train_world_model(WorldModel(**SMALL, proprio_dim=4), _with_sensors(squares),
+                          {**TRAIN, "proprio": 1.0, "proprio_keys": list(names)}, tmp_path)
+    with pytest.raises(ValueError, match="build.proprio_dim"):
+        WorldModelLoss(WorldModel(**SMALL), proprio=1.0, proprio_mean=torch.zeros(4),
+                       proprio_std=torch.ones(4))
+    with pytest.raises(ValueError, match="no state"):  # frames without the readings
+        train_world_model(WorldModel(**SMALL, proprio_dim=4), squares,
+                          {**TRAIN, "proprio": 1.0}, tmp_path / "x")
 
 
 def test_elbo_increases_and_artefacts_are_written(squares, tmp_path: Path) -> None:

@@ -49,12 +49,45 @@ def _resolved(cfg: DictConfig, sections: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+# Options added after phase caches existed, with the value at which they change nothing: at
+# that value they are left out of the key, so the caches made before them stay valid. A
+# tuple names the option whose off value makes it a no-op (proprio_keys matter only when
+# proprio is on).
+OPTIONS_OFF: dict[str, tuple[str, Any]] = {
+    "world_model.build.proprio_dim": ("world_model.build.proprio_dim", 0),
+    "world_model.train.proprio": ("world_model.train.proprio", 0),
+    "world_model.train.proprio_keys": ("world_model.train.proprio", 0),
+}
+
+
+def _drop_off_options(resolved: dict[str, Any]) -> dict[str, Any]:
+    def lookup(path: str) -> tuple[dict | None, str]:
+        *parents, leaf = path.split(".")
+        node: Any = resolved
+        for p in parents:
+            node = node.get(p) if isinstance(node, dict) else None
+        return (node if isinstance(node, dict) else None), leaf
+
+    drop = []
+    for option, (switch, off) in OPTIONS_OFF.items():
+        node, leaf = lookup(option)
+        switch_node, switch_leaf = lookup(switch)
+        if (node is not None and leaf in node and switch_node is not None
+                and switch_node.get(switch_leaf) == off):
+            drop.append((node, leaf))
+    for node, leaf in drop:  # decided first: a switch may itself be dropped
+        node.pop(leaf)
+    return resolved
+
+
 def phase_key(cfg: DictConfig, sections: Sequence[str]) -> str:
     """A short stable hash of the config ``sections`` a phase's output depends on, and of
-    the lab's version (every phase is downstream of data recorded in the lab)."""
+    the lab's version (every phase is downstream of data recorded in the lab). Options of
+    ``OPTIONS_OFF`` at their off value do not count."""
     from avid_rl.sim import SIM_VERSION
 
-    blob = json.dumps({**_resolved(cfg, sections), "sim_version": SIM_VERSION},
+    resolved = _drop_off_options(_resolved(cfg, sections))
+    blob = json.dumps({**resolved, "sim_version": SIM_VERSION},
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 

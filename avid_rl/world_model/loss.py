@@ -24,6 +24,12 @@ from a fixed ``background`` frame (the per-pixel median of the training frames, 
 ``1 + foreground_weight``: a per-pixel likelihood precision. A gripper of a few pixels adds
 little to the plain pixel loss, so the latent learns where it is late or not at all; the
 weight makes what moves or varies between episodes (arm, cup) count, from pixels only.
+``proprio`` (0 by default) weighs the squared error, in units of each reading's standard
+deviation, of the model's proprio head predicting the robot's own sensor readings
+(:data:`avid_rl.keys.PROPRIO`: tcp position and finger closure) from the sampled ``s_t``.
+Its gradient reaches the encoder, so the latent has to keep where the gripper is and how
+closed it is; the readings are targets only, so the encoder still reads pixels alone and
+encodes translated human frames, which have no such readings, the same way.
 
 All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
 """
@@ -31,6 +37,7 @@ All terms are reported per frame (divided by T) so numbers do not depend on ``se
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -48,6 +55,25 @@ from avid_rl.world_model.model import (
 )
 
 FOREGROUND_THRESHOLD = 0.1  # in [0, 1] pixel units, max over channels
+
+
+def check_proprio_keys(names: Sequence[str]) -> None:
+    """Refuse any STATE entry that is not one of the robot's own sensors (keys.PROPRIO)."""
+    bad = [n for n in names if n not in keys.PROPRIO]
+    if bad or not names:
+        raise ValueError(f"proprio_keys {list(names)}: only the robot's own sensor readings "
+                         f"{list(keys.PROPRIO)} may train the world model; {bad} would read "
+                         "the simulator's privileged state")
+
+
+def proprio_readings(frames: TensorDictBase, names: Sequence[str]) -> torch.Tensor:
+    """The readings ``names`` of ``frames[..., STATE]``, concatenated: ``[..., P]`` float."""
+    state = frames.get(keys.STATE, None)
+    missing = [n for n in names if state is None or n not in state.keys()]
+    if missing:
+        raise ValueError(f"frames have no {keys.STATE}/{missing} readings for the proprio "
+                         "head (it needs robot frames recorded with their sensor readings)")
+    return torch.cat([state.get(n).float().reshape(*frames.batch_size, -1) for n in names], -1)
 
 
 @torch.no_grad()
@@ -82,9 +108,28 @@ class WorldModelLoss(LossModule):
     def __init__(self, model: WorldModel, obs_std: float = 0.1, free_nats: float = 0.0,
                  kl_balance: float | None = None, kl_scale: float = 1.0,
                  overshoot: float = 0.0, inverse_dynamics: float = 0.0,
-                 foreground_weight: float = 0.0, background: torch.Tensor | None = None
-                 ) -> None:
+                 foreground_weight: float = 0.0, background: torch.Tensor | None = None,
+                 proprio: float = 0.0, proprio_keys: Sequence[str] = keys.PROPRIO,
+                 proprio_mean: torch.Tensor | None = None,
+                 proprio_std: torch.Tensor | None = None) -> None:
         super().__init__()
+        if proprio < 0:
+            raise ValueError(f"proprio must be >= 0, got {proprio}")
+        self.proprio = float(proprio)
+        self.proprio_keys = tuple(proprio_keys)
+        if proprio > 0:
+            check_proprio_keys(self.proprio_keys)
+            if model.proprio_net is None:
+                raise ValueError("world_model.train.proprio > 0 needs the model's proprio head: "
+                                 "set world_model.build.proprio_dim to the readings' size")
+            if proprio_mean is None or proprio_std is None:
+                raise ValueError("proprio > 0 needs the readings' mean and std")
+            if proprio_mean.shape != (model.proprio_net[-1].out_features,):
+                raise ValueError(f"the proprio readings {self.proprio_keys} have "
+                                 f"{proprio_mean.numel()} numbers but build.proprio_dim is "
+                                 f"{model.proprio_net[-1].out_features}")
+            self.register_buffer("proprio_mean", proprio_mean.float())
+            self.register_buffer("proprio_std", proprio_std.float().clamp_min(1e-6))
         if foreground_weight < 0:
             raise ValueError(f"foreground_weight must be >= 0, got {foreground_weight}")
         if foreground_weight > 0:
@@ -174,6 +219,11 @@ class WorldModelLoss(LossModule):
             err = (torch.stack(preds, 1) - means[:, 1:]).pow(2).mean()
             out["loss_overshoot"] = self.overshoot * err / means.var((0, 1)).mean().clamp_min(
                 1e-8)
+        if self.proprio > 0:
+            target = (proprio_readings(tensordict, self.proprio_keys).to(latent.dtype)
+                      - self.proprio_mean) / self.proprio_std
+            err = (self.model.proprio_net(latent) - target).pow(2).sum(-1)  # [B, T]
+            out["loss_proprio"] = self.proprio * 0.5 * err.mean()
         if self.inverse_dynamics > 0:
             pred = self.model.inverse_net(torch.cat([latent[:, :-1], latent[:, 1:]], -1))
             out["loss_inverse_dynamics"] = self.inverse_dynamics * (pred - action).pow(2).mean()

@@ -218,7 +218,7 @@ class WorldModel(nn.Module):
                  min_std: float = 1e-3, residual_dynamics: bool = True,
                  dynamics_activation: str = "relu", encoder: str = "conv",
                  keypoints: int = 32, coord_channels: bool = False,
-                 inverse_head: bool = False) -> None:
+                 inverse_head: bool = False, proprio_dim: int = 0) -> None:
         super().__init__()
         if latent_dim < 1 or action_dim < 1:
             raise ValueError("latent_dim and action_dim must be >= 1, "
@@ -232,6 +232,10 @@ class WorldModel(nn.Module):
             dynamics_activation=str(dynamics_activation), encoder=str(encoder),
             keypoints=int(keypoints), coord_channels=bool(coord_channels),
             inverse_head=bool(inverse_head))
+        if proprio_dim < 0:
+            raise ValueError(f"proprio_dim must be >= 0, got {proprio_dim}")
+        if proprio_dim:  # absent at 0, so checkpoints from before the option still match
+            self.config["proprio_dim"] = int(proprio_dim)
         self.latent_dim, self.action_dim, self.image_size = latent_dim, action_dim, image_size
         self.encoder_net = (
             ConvEncoder(latent_dim, image_size, channels, min_std, coord_channels)
@@ -242,6 +246,10 @@ class WorldModel(nn.Module):
         # which asks the latent to keep what the robot's own actions change (e.g. the grip)
         self.inverse_net = (_mlp(2 * latent_dim, list(dynamics_hidden), action_dim,
                                  dynamics_activation) if inverse_head else None)
+        # the robot's own sensor readings (keys.PROPRIO) from s_t: trained only through the
+        # loss's ``proprio`` term, which asks the latent to keep the tcp and the grip
+        self.proprio_net = (_mlp(latent_dim, [128], proprio_dim, dynamics_activation)
+                            if proprio_dim else None)
         self.dynamics_net = GaussianDynamics(latent_dim, action_dim, list(dynamics_hidden),
                                              min_std, residual_dynamics, dynamics_activation)
         self.encoder = TensorDictModule(self.encoder_net, in_keys=[keys.PIXELS],

@@ -28,13 +28,19 @@ from tqdm.auto import tqdm  # noqa: E402
 from avid_rl import keys  # noqa: E402
 from avid_rl.data.storage import FrameDataset, check_writable  # noqa: E402
 from avid_rl.files import CHECKPOINT, save_checkpoint, save_figure
-from avid_rl.world_model.loss import WorldModelLoss, median_frame  # noqa: E402
+from avid_rl.world_model.loss import (  # noqa: E402
+    WorldModelLoss,
+    check_proprio_keys,
+    median_frame,
+    proprio_readings,
+)
 from avid_rl.world_model.model import WorldModel  # noqa: E402
 
 DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, overshoot=0.0,
-    inverse_dynamics=0.0, foreground_weight=0.0, log_every=10,
+    inverse_dynamics=0.0, foreground_weight=0.0, proprio=0.0, proprio_keys=("ee_pos", "grip"),
+    log_every=10,
     checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, pictures=True, seed=0,
     resume=True, device="cpu",
 )
@@ -88,6 +94,16 @@ def _check_dataset(dataset: FrameDataset, seq_len: int, model: WorldModel) -> No
     size = dataset.frames.get(keys.PIXELS).shape[-2]
     if size != model.image_size:
         raise ValueError(f"dataset images are {size}px but the model expects {model.image_size}px")
+
+
+def _proprio_stats(dataset: FrameDataset, c: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+    """Mean and std of the proprio readings over the training frames (empty when off)."""
+    if float(c["proprio"]) <= 0:
+        return {}
+    names = tuple(c["proprio_keys"])
+    check_proprio_keys(names)
+    readings = proprio_readings(dataset.frames, names)
+    return {"proprio_mean": readings.mean(0), "proprio_std": readings.std(0)}
 
 
 def _picture_batch(dataset: FrameDataset, n: int, length: int, seed: int) -> TensorDictBase:
@@ -178,7 +194,9 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
                              kl_balance=c["kl_balance"], kl_scale=c["kl_scale"],
                              foreground_weight=c["foreground_weight"],
                              background=(median_frame(dataset.frames.get(keys.PIXELS))
-                                         if c["foreground_weight"] > 0 else None)).to(device)
+                                         if c["foreground_weight"] > 0 else None),
+                             proprio=c["proprio"], proprio_keys=tuple(c["proprio_keys"]),
+                             **_proprio_stats(dataset, c)).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=c["lr"], weight_decay=c["weight_decay"])
     gen = torch.Generator().manual_seed(int(c["seed"]))
     torch.manual_seed(int(c["seed"]))

@@ -10,6 +10,8 @@ build:
   keypoints: 32                # spatial_softmax only: feature points (x, y each)
   coord_channels: false        # conv only: x, y coordinate input channels (CoordConv)
   inverse_head: false          # an a_t <- (s_t, s_{t+1}) head, for train.inverse_dynamics
+  proprio_dim: 0               # a head s_t -> the robot's own sensor readings, for train.proprio
+                               # (4 for the default proprio_keys: tcp xyz + finger closure)
   dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
   dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
   residual_dynamics: true      # mu(s, a) = s + f(s, a)
@@ -29,6 +31,9 @@ train:
                                # ELBO; measured: benchmarks/bench_square_lab.py, docs/diagnose.md)
   inverse_dynamics: 0.0        # weight of the inverse head's action error (0 = the paper's
                                # ELBO; > 0 needs build.inverse_head=true)
+  proprio: 0.0                 # weight of the proprio head's error (0 = the paper's ELBO; > 0
+                               # needs build.proprio_dim; measured: docs/diagnose.md)
+  proprio_keys: [ee_pos, grip] # the robot's own sensors only (avid_rl.keys.PROPRIO)
   foreground_weight: 0.0       # extra weight of pixels unlike the data's median frame (0 = the
                                # paper's ELBO; measured: docs/diagnose.md)
   log_every: 10
