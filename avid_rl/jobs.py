@@ -78,6 +78,7 @@ def check_resumable(cfg: DictConfig, train_dir: Path) -> None:
     import json
 
     from avid_rl.files import CHECKPOINT, atomic_write_text
+    from avid_rl.runs.phases import option_is_off
     from avid_rl.validate import ConfigError
 
     def free(key: str) -> bool:
@@ -89,7 +90,9 @@ def check_resumable(cfg: DictConfig, train_dir: Path) -> None:
     saved_path = train_dir / RUN_CONFIG
     if (train_dir / CHECKPOINT).is_file() and saved_path.is_file():
         saved = json.loads(saved_path.read_text())
-        changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        # an option newer than the folder, at its off value, changes nothing there
+        changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k)
+                         and not (k not in saved and option_is_off(k, now.get)))
         if changed:
             shown = "; ".join(f"{k}: {saved.get(k)!r} -> {now.get(k)!r}" for k in changed[:6])
             more = f" (and {len(changed) - 6} more)" if len(changed) > 6 else ""

@@ -26,6 +26,7 @@ from avid_rl.learning.stagewise import (
     Planner,
     StageWiseTrainer,
     load_checkpoint,
+    mpc_segment,
 )
 from avid_rl.testing.toy import KernelClassifiers, LineSearchPlanner, PointModel, make_toy
 
@@ -97,6 +98,19 @@ def machine(tmp_path, level: float, answers: list[bool], **kw):
 
 def attempt_log(tr: StageWiseTrainer) -> list[dict]:
     return [json.loads(x) for x in (tr.run_dir / "attempts.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("stop_at, steps_taken", [("first", 2), ("peak", 5)])
+def test_an_attempt_stops_on_the_first_frame_above_alpha_or_past_the_peak(
+        stop_at: str, steps_taken: int) -> None:
+    scores = iter([0.1, 0.5, 0.85, 0.9, 0.95, 0.9, 0.99, 0.99])
+    acted = []
+    highest, completed = mpc_segment(8, lambda: next(scores), lambda: acted.append(1) or True,
+                                     alpha=0.8, stop_at=stop_at)
+    assert completed and len(acted) == steps_taken  # "peak" stops on the 0.9 after 0.95
+    assert highest == (0.85 if stop_at == "first" else 0.95)
+    with pytest.raises(ValueError, match="stop_at"):
+        AlgorithmConfig(stop_at="top")
 
 
 def test_stand_ins_satisfy_protocols() -> None:

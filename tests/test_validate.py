@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -94,5 +95,12 @@ def test_a_run_folder_is_not_resumed_under_other_settings(tmp_path: Path) -> Non
         check_resumable(_cfg(tmp_path, "classifier.build.hidden=[8]"), train)
     assert (train / RUN_CONFIG).read_text() == saved
     assert (train / CHECKPOINT).read_bytes() == b"a checkpoint"
+    # a folder saved before an option existed resumes while the option is off, not when on
+    old = json.loads(saved)
+    del old["algorithm.stop_at"]
+    (train / RUN_CONFIG).write_text(json.dumps(old))
+    check_resumable(_cfg(tmp_path), train)
+    with pytest.raises(ConfigError, match="algorithm.stop_at"):
+        check_resumable(_cfg(tmp_path, "algorithm.stop_at=peak"), train)
     (train / CHECKPOINT).unlink()  # no checkpoint: nothing to resume, any settings go
     check_resumable(_cfg(tmp_path, "classifier.build.hidden=[8]"), train)

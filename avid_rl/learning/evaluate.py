@@ -252,7 +252,7 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
         policy.reset()
         _, completed = mpc_segment(n, lambda: policy.prob(current[0], current[1], goal),
                                    lambda: step(goal), cfg.alpha, cfg.stop_on_threshold,
-                                   track_highest=False)
+                                   track_highest=False, stop_at=cfg.stop_at)
         return completed
 
     tries: list[int] = []

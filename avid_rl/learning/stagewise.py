@@ -188,6 +188,9 @@ class AlgorithmConfig:
     attempt_steps: int = 30  # MPC steps per attempt (forward)
     reset_steps: int | None = None  # MPC steps per reset; None = attempt_steps
     stop_on_threshold: bool = True  # end an attempt as soon as C_goal > alpha
+    # where it ends then: "first" frame above alpha, or "peak": keep going while C_goal
+    # rises and stop on the first frame where it falls (the frame after the peak)
+    stop_at: str = "first"
     explore_steps: int = 10
     explore_queries: int = 3
     explore_scale: float = 0.5  # random action magnitude in EXPLORE
@@ -216,6 +219,8 @@ class AlgorithmConfig:
             self.eval = EvalConfig(**self.eval)
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
+        if self.stop_at not in STOP_AT:
+            raise ValueError(f"algorithm.stop_at must be one of {STOP_AT}, got {self.stop_at!r}")
         for name in ("K", "attempt_steps", "reliable_passes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -282,23 +287,33 @@ def plan_action(planner: Planner, classifiers: Classifiers, latent: torch.Tensor
 DERIVED_KEYS = (keys.LATENT, keys.REWARD)
 
 
+STOP_AT = ("first", "peak")
+
+
 def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], alpha: float,
-                stop_on_threshold: bool = True, track_highest: bool = True
-                ) -> tuple[float, bool]:
+                stop_on_threshold: bool = True, track_highest: bool = True,
+                stop_at: str = "first") -> tuple[float, bool]:
     """The MPC segment that Algorithm 1 and the evaluation both run: up to ``steps`` env
     steps towards one goal. Before each step ``prob()`` scores the current frame with C_goal;
-    once it is above ``alpha`` (with ``stop_on_threshold``) the segment stops early.
-    ``act()`` plans, executes one action and returns False when the segment must end (an
-    unrecoverable state at evaluation). Returns (the highest C_goal seen on the frames it
-    planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
+    once it is above ``alpha`` (with ``stop_on_threshold``) the segment stops early: on that
+    frame (``stop_at="first"``), or, with ``"peak"``, on the first later frame whose C_goal
+    is lower than the frame before (so the robot does not stop on the rim of the region C
+    calls done). ``act()`` plans, executes one action and returns False when the segment
+    must end (an unrecoverable state at evaluation). Returns (the highest C_goal seen on the
+    frames it planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
     ``track_highest`` the frames are not scored at all (evaluation needs no diagnostic)."""
-    highest = 0.0
+    if stop_at not in STOP_AT:
+        raise ValueError(f"stop_at must be one of {STOP_AT}, got {stop_at!r}")
+    highest, previous, armed = 0.0, None, False
     for _ in range(int(steps)):
         if stop_on_threshold or track_highest:
             p = float(prob())
             highest = max(highest, p)
-            if stop_on_threshold and p > alpha:
-                return highest, True
+            if stop_on_threshold:
+                armed = armed or p > alpha
+                if armed and (stop_at == "first" or (previous is not None and p < previous)):
+                    return highest, True
+            previous = p
         if not act():
             return highest, False
     return highest, True
@@ -589,7 +604,7 @@ class StageWiseTrainer:
             return True
 
         highest, _ = mpc_segment(steps, lambda: self._prob_current(goal), act, self.cfg.alpha,
-                                 self.cfg.stop_on_threshold)
+                                 self.cfg.stop_on_threshold, stop_at=self.cfg.stop_at)
         return highest
 
     def _explore(self, goal: int, attempt_index: int) -> None:

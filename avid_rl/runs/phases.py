@@ -49,18 +49,30 @@ def _resolved(cfg: DictConfig, sections: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-# Options added after phase caches existed, with the value at which they change nothing: at
-# that value they are left out of the key, so the caches made before them stay valid. A
-# tuple names the option whose off value makes it a no-op (proprio_keys matter only when
-# proprio is on).
+# Options added after caches and run folders existed, with the value at which they change
+# nothing: at that value they are left out of the phase keys, and a run folder saved before
+# they existed still resumes. The tuple names the option whose value decides and that value
+# (proprio_keys matter only when proprio is on).
 OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "world_model.build.proprio_dim": ("world_model.build.proprio_dim", 0),
     "world_model.train.proprio": ("world_model.train.proprio", 0),
     "world_model.train.proprio_keys": ("world_model.train.proprio", 0),
+    "algorithm.retrain.classifier_restart": ("algorithm.retrain.classifier_restart", False),
+    "algorithm.stop_at": ("algorithm.stop_at", "first"),
 }
 
 
+def option_is_off(option: str, value_of: Callable[[str], Any]) -> bool:
+    """Whether ``option`` is one of :data:`OPTIONS_OFF` and, by ``value_of(path)``, off."""
+    if option not in OPTIONS_OFF:
+        return False
+    switch, off = OPTIONS_OFF[option]
+    return value_of(switch) == off
+
+
 def _drop_off_options(resolved: dict[str, Any]) -> dict[str, Any]:
+    missing = object()
+
     def lookup(path: str) -> tuple[dict | None, str]:
         *parents, leaf = path.split(".")
         node: Any = resolved
@@ -68,13 +80,12 @@ def _drop_off_options(resolved: dict[str, Any]) -> dict[str, Any]:
             node = node.get(p) if isinstance(node, dict) else None
         return (node if isinstance(node, dict) else None), leaf
 
-    drop = []
-    for option, (switch, off) in OPTIONS_OFF.items():
-        node, leaf = lookup(option)
-        switch_node, switch_leaf = lookup(switch)
-        if (node is not None and leaf in node and switch_node is not None
-                and switch_node.get(switch_leaf) == off):
-            drop.append((node, leaf))
+    def value_of(path: str) -> Any:
+        node, leaf = lookup(path)
+        return missing if node is None else node.get(leaf, missing)
+
+    drop = [lookup(o) for o in OPTIONS_OFF if value_of(o) is not missing
+            and option_is_off(o, value_of)]
     for node, leaf in drop:  # decided first: a switch may itself be dropped
         node.pop(leaf)
     return resolved
