@@ -33,8 +33,11 @@ from pathlib import Path
 import numpy as np
 
 import avid_rl  # noqa: F401  (torch before dm_control)
+from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT, AT_CUP_RADIUS
 
-WINDOW_RADIUS_CM, WINDOW_HEIGHT_CM = 2.0, (3.0, 8.0)  # avid_rl.sim.tasks.reach
+# reach's stage-1 predicate, in cm
+WINDOW_RADIUS_CM = 100 * AT_CUP_RADIUS
+WINDOW_HEIGHT_CM = (100 * AT_CUP_HEIGHT[0], 100 * AT_CUP_HEIGHT[1])
 
 
 def distance_to_window(offset_cm: list[float]) -> float:

@@ -39,7 +39,7 @@ from avid_rl.world_model.model import WorldModel  # noqa: E402
 DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, overshoot=0.0,
-    inverse_dynamics=0.0, foreground_weight=0.0, proprio=0.0, proprio_keys=("ee_pos", "grip"),
+    inverse_dynamics=0.0, foreground_weight=0.0, proprio=0.0, proprio_keys=keys.PROPRIO,
     log_every=10,
     checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, pictures=True, seed=0,
     resume=True, device="cpu",
