@@ -70,6 +70,12 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     on_grip = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4",
                         "world_model.train.proprio=1", "world_model.train.proprio_keys=[grip]")
     assert phase_key(on_grip, wm) != phase_key(on, wm)
+    oracle, tr = smoke_cfg(tmp_path, "translator=oracle"), PHASE_INPUTS["translator"]
+    no_shadows = OmegaConf.to_container(oracle, resolve=False)
+    del no_shadows["translator"]["build"]["shadows"]
+    assert phase_key(oracle, tr) == phase_key(OmegaConf.create(no_shadows), tr)
+    probe = smoke_cfg(tmp_path, "translator=oracle", "+task.sim.camera_fovy=20")
+    assert phase_key(probe, tr) != phase_key(oracle, tr)
 
 
 def test_unknown_job_is_named(tmp_path: Path) -> None:

@@ -277,6 +277,36 @@ def test_camera_pitch_swings_the_framing_about_its_target():
         make_composer_env("reach", "robot", camera_pitch=90.0)
 
 
+def test_camera_fovy_and_target_zoom_in_on_a_point_without_turning_the_camera():
+    """``task.sim.camera_target`` moves the camera parallel to itself and ``camera_fovy``
+    narrows its lens: aimed at the cup, a 20-deg lens shows it 1.5x as large as the lab's
+    30-deg framing, still in the middle of the image; bad values fail fast."""
+    from avid_rl.sim.arena import COFFEE_CAMERA, aimed, framing_pitch, project_points, zoomed
+
+    target = (-0.03, -0.05, 0.11)
+    moved = aimed(COFFEE_CAMERA, target)
+    assert np.allclose(np.subtract(moved.pos, moved.target),
+                       np.subtract(COFFEE_CAMERA.pos, COFFEE_CAMERA.target))
+    assert framing_pitch(moved) == pytest.approx(framing_pitch(COFFEE_CAMERA))
+    assert zoomed(moved, 20.0).pos == moved.pos and zoomed(moved, 20.0).fovy == 20.0
+
+    def cup_pixels(**kw):
+        env = make_composer_env("reach", "robot", random_state=3, cup_spread=0.3, **kw)
+        env.reset()
+        cup = env.task.cup.bottom_pos(env.physics)
+        pts = np.stack([cup, cup + [0.0, 0.0, 0.08]])  # the cup's bottom and rim
+        return project_points(env.physics, env.task.root_entity.camera, pts, 64)
+
+    lab, close = cup_pixels(), cup_pixels(camera_target=target, camera_fovy=20.0)
+    scale = np.linalg.norm(close[1] - close[0]) / np.linalg.norm(lab[1] - lab[0])
+    assert scale == pytest.approx(np.tan(np.radians(15)) / np.tan(np.radians(10)), rel=0.05)
+    assert np.all((close > 8) & (close < 56))
+    with pytest.raises(ValueError, match="camera_fovy"):
+        make_composer_env("reach", "robot", camera_fovy=2.0)
+    with pytest.raises(ValueError, match="camera_target"):
+        make_composer_env("reach", "robot", camera_target=(0.0, 0.1))
+
+
 @pytest.mark.parametrize("task", ["coffee", "reach"])
 def test_arm_low_starts_the_open_gripper_beside_the_cup(task):
     """``arm_low`` (opt-in for random data) starts the tcp low and near the cup, with the

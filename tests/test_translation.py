@@ -378,3 +378,22 @@ def test_approach_positives_are_the_frames_just_before_each_instruction_frame() 
     assert approach_targets(frames, window=0, decay=0.5) == {}
     with pytest.raises(ValueError, match="decay"):
         approach_targets(frames, window=2, decay=0.0)
+
+
+def test_oracle_translator_renders_from_the_robots_own_camera() -> None:
+    """``translator=oracle`` gets the task's ``task.sim`` section and ``env.shadows``: with a
+    camera probe set, its renders come from the camera the robot's observations come from
+    (before, it rendered the lab's framing, so its instruction images showed another view)."""
+    from hydra import compose, initialize_config_dir
+
+    from avid_rl.envs import make_env
+    from avid_rl.runs.phases import build_translator_from
+
+    overrides = ["task=reach", "translator=oracle", "+task.sim.camera_fovy=20",
+                 "+task.sim.camera_target=[-0.03,-0.05,0.11]", "+task.sim.cup_spread=0.3"]
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        cfg = compose("config", overrides=overrides)
+    oracle = build_translator_from(cfg, {})
+    assert oracle.env_kwargs["camera_fovy"] == 20 and oracle.env_kwargs["shadows"] is False
+    robot = make_env(cfg, "robot")
+    assert oracle._env().task.root_entity.framing == robot.composer_env.task.root_entity.framing

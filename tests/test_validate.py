@@ -36,6 +36,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["env.image_size=0"], "env.image_size"),
     (["data.robot_random.settings=[default,teleported]"], "teleported"),
     (["+task.sim.camera_pitch=90"], "camera_pitch"),
+    (["+task.sim.camera_fovy=2"], "camera_fovy"),
+    (["+task.sim.camera_target=[0,0]"], "camera_target"),
     (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
     (["job=teleport"], "teleport"),
 ])

@@ -59,6 +59,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "world_model.train.proprio_keys": ("world_model.train.proprio", 0),
     "algorithm.retrain.classifier_restart": ("algorithm.retrain.classifier_restart", False),
     "algorithm.stop_at": ("algorithm.stop_at", "first"),
+    "translator.build.shadows": ("translator.build.shadows", False),
 }
 
 

@@ -67,6 +67,29 @@ def pitched(framing: CameraFraming, pitch: float) -> CameraFraming:
     return CameraFraming(pos=pos, target=framing.target, fovy=framing.fovy)
 
 
+def zoomed(framing: CameraFraming, fovy: float) -> CameraFraming:
+    """``framing`` with another vertical field of view (deg), same position and target.
+
+    A narrower lens makes everything near the target larger in the 64x64 image and moves
+    objects near the edges out of it (a probe of what a larger goal in pixels buys;
+    ``task.sim.camera_fovy``)."""
+    if not 5.0 <= float(fovy) <= 90.0:
+        raise ValueError(f"camera_fovy must be in [5, 90] deg, got {fovy!r}")
+    return CameraFraming(pos=framing.pos, target=framing.target, fovy=float(fovy))
+
+
+def aimed(framing: CameraFraming, target) -> CameraFraming:
+    """``framing`` moved parallel to itself to look at ``target`` (world, m): same view
+    direction, distance and lens (with ``zoomed``, a probe centred on one part of the scene;
+    ``task.sim.camera_target``)."""
+    target = tuple(float(v) for v in target)
+    if len(target) != 3 or not np.all(np.isfinite(target)):
+        raise ValueError(f"camera_target must be 3 finite numbers (x, y, z in m), got {target!r}")
+    shift = np.subtract(target, framing.target)
+    pos = tuple(float(v) for v in np.add(framing.pos, shift))
+    return CameraFraming(pos=pos, target=target, fovy=framing.fovy)
+
+
 def look_at_xyaxes(pos, target) -> list[float]:
     """MuJoCo camera ``xyaxes`` for a camera at ``pos`` looking at ``target`` (z up)."""
     forward = np.asarray(target, float) - np.asarray(pos, float)

@@ -57,10 +57,12 @@ class OracleTranslator(nn.Module):
 
     def __init__(self, task: str, image_size: int = 64, state: TensorDictBase | None = None,
                  setting: str = "default", state_key: str = PAIRED_STATE,
-                 **env_kwargs: Any) -> None:
+                 sim: Mapping[str, Any] | None = None, **env_kwargs: Any) -> None:
         super().__init__()
         self.task, self.image_size, self.setting = task, int(image_size), setting
-        self.state_key, self.env_kwargs = state_key, env_kwargs
+        # ``sim`` is the task's ``task.sim`` section (camera probes, cup spread, ...): the
+        # renders must come from the camera the robot's own observations come from
+        self.state_key, self.env_kwargs = state_key, {**dict(sim or {}), **env_kwargs}
         self.state = state
         self._robot_env: Any = None
         self._cache: torch.Tensor | None = None

@@ -8,3 +8,7 @@ build:
   task: ${oc.select:task.name,coffee}
   image_size: ${oc.select:env.image_size,64}
   setting: default
+  # the robot's own camera and lab settings (task.sim: camera probes, cup spread; shadows),
+  # so that a translated image looks like what the robot sees
+  sim: ${oc.select:task.sim,null}
+  shadows: ${oc.select:env.shadows,false}

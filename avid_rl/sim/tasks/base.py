@@ -17,7 +17,9 @@ from avid_rl.sim.arena import (
     TABLE_HALF,
     CameraRenderer,
     LabArena,
+    aimed,
     pitched,
+    zoomed,
 )
 from avid_rl.sim.embodiments import Embodiment, HumanEmbodiment, RobotEmbodiment
 from avid_rl.sim.props import CoffeeMachine, Cup, DrawerCabinet
@@ -51,7 +53,8 @@ class AvidTask(composer.Task):
                  physics_timestep: float = 0.005, shadows: bool = False,
                  workspace_low=DEFAULT_WORKSPACE_LOW, workspace_high=DEFAULT_WORKSPACE_HIGH,
                  max_speed: float = 0.6, skin_range=(0.0, 1.0),
-                 camera_pitch: float | None = None) -> None:
+                 camera_pitch: float | None = None, camera_fovy: float | None = None,
+                 camera_target=None) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
         skin_range = tuple(float(v) for v in skin_range)
         if len(skin_range) != 2 or not 0.0 <= skin_range[0] <= skin_range[1] <= 1.0:
@@ -87,6 +90,10 @@ class AvidTask(composer.Task):
         framing = CAMERA_FRAMINGS[self.NAME]
         if camera_pitch is not None:  # a probe of the view angle; the framings are the lab's
             framing = pitched(framing, camera_pitch)
+        if camera_target is not None:  # probes of the goal's size in pixels, likewise
+            framing = aimed(framing, camera_target)
+        if camera_fovy is not None:
+            framing = zoomed(framing, camera_fovy)
         self._arena = LabArena(shadows=shadows, framing=framing)
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
