@@ -235,7 +235,8 @@ def fidelity_job(cfg: DictConfig) -> dict[str, Any]:
     frames = torch.cat(episodes)
     human = frames.get(keys.PIXELS)
     oracle = OracleTranslator(cfg.task.name, image_size=int(cfg.env.image_size),
-                              **dict(cfg.task.get("sim") or {}))
+                              sim=dict(cfg.task.get("sim") or {}),
+                              shadows=bool(cfg.env.shadows))
     paired = oracle.translate_frames(frames)
 
     def stage_of(pixels: torch.Tensor) -> torch.Tensor:
