@@ -184,6 +184,30 @@ def plot_slope(dist: torch.Tensor, score: torch.Tensor, bands: list[float], goal
     return path
 
 
+def write_grip_rows(frames, path: str, per_row: int = 8) -> Path:
+    """PNG: robot frames with the fingers open (closure below its median), closed on the cup,
+    closed on nothing; evenly spaced through each group. What a grip probe has to read."""
+    import imageio.v3 as iio
+
+    from avid_rl import keys
+
+    grip = frames.get((keys.STATE, "grip")).float().reshape(-1)
+    grasped = frames.get((keys.STATE, "cup_grasped")).reshape(-1) > 0.5
+    closed = grip > grip.median()
+    pixels = frames.get(keys.PIXELS).numpy()
+    rows = []
+    for group in (~closed, closed & grasped, closed & ~grasped):
+        idx = torch.nonzero(group).reshape(-1).numpy()
+        if len(idx) == 0:
+            raise ValueError(f"no frames for one grip row in {path}: the data never grasps?")
+        pick = idx[np.linspace(0, len(idx) - 1, per_row).astype(int)]
+        rows.append(np.concatenate([pixels[i] for i in pick], 1))
+    image = np.concatenate(rows, 0).repeat(3, 0).repeat(3, 1)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, image)
+    return Path(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--k", type=int, default=8, help="landscape: steps each action is held")
@@ -204,6 +228,9 @@ def main() -> None:
                         help="steer: 5.5 cm above the cup's bottom, or 2 cm above the button")
     parser.add_argument("--pixel-probe-steps", type=int, default=0,
                         help="also train the encoder supervised on pixels for this many steps")
+    parser.add_argument("--grip-rows", metavar="PNG", default=None,
+                        help="also write 8 robot frames each with the fingers open, closed on "
+                             "the cup and closed on nothing (rows), 3x nearest-neighbour")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
     args = parser.parse_args()
 
@@ -270,6 +297,9 @@ def main() -> None:
                                                                   strict=True)}
             print(f"supervised conv encoder on pixels ({args.pixel_probe_steps} steps), held-out "
                   f"R^2:", out["pixel_probe_r2"], flush=True)
+
+    if args.grip_rows:
+        print("grip rows:", write_grip_rows(torch.cat([train, held]), args.grip_rows), flush=True)
 
     point = GOAL_POINTS.get((cfg.task.name, args.goal))
     if "slope" not in args.skip and point is not None and args.reward != "action_embedding":

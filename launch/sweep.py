@@ -146,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--methods", type=_csv, default=list(METHODS))
     ap.add_argument("--tasks", type=_csv, default=list(TASKS))
     ap.add_argument("--seeds", type=_csv, default=["0"])
-    ap.add_argument("--preset", default="smoke", help="smoke | quick | paper")
+    ap.add_argument("--preset", default="smoke", help="smoke | quick | long | paper")
     ap.add_argument("--launcher", default="submitit_local", choices=LAUNCHERS)
     ap.add_argument("--sweep-dir", type=Path, default=None,
                     help="default: outputs/sweeps/<preset>-<timestamp>")

@@ -19,7 +19,7 @@ from avid_rl.runs.components import (
 )
 from avid_rl.translation import build_translator
 
-PRESETS = ("smoke", "quick", "paper")
+PRESETS = ("smoke", "quick", "long", "paper")
 GROUPS = {g: sorted(p.stem for p in (Path(config_dir()) / g).glob("*.yaml"))
           for g in ("planner", "translator", "oracle", "method", "task")}
 
