@@ -77,3 +77,18 @@ def test_every_translator_builds(translator: str) -> None:
 def test_every_self_contained_oracle_builds(oracle: str) -> None:
     cfg = _cfg("smoke", f"oracle={oracle}")
     assert instantiate(cfg.oracle).num_queries == 0
+
+
+@pytest.mark.parametrize("task", ["coffee", "cup_retrieval"])
+def test_long_preset_keeps_the_papers_budgets(task: str) -> None:
+    """``preset=long`` differs from ``paper`` in model sizes only: the paper's demos, random
+    data and online images per task, and at least the 20 evaluation trials the issue's
+    targets are stated for."""
+    long, paper = _cfg("long", f"task={task}"), _cfg("paper", f"task={task}")
+    budget = long.task.budget
+    assert long.data.human_demos.episodes == budget.human_demos == paper.data.human_demos.episodes
+    assert long.data.robot_random.episodes == budget.robot_random_episodes
+    assert long.data.human_random.episodes == budget.human_random_episodes
+    assert algorithm_cfg(long).budget.images == budget.online_images
+    assert algorithm_cfg(long).eval.trials >= 20
+    assert long.world_model.train.steps < paper.world_model.train.steps
