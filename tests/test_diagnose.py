@@ -70,3 +70,6 @@ def test_verdict_names_the_rung_where_success_drops() -> None:
     assert "'privileged_reward'" in drop_verdict(rows) and "'oracle_translation'" in \
         drop_verdict(rows)
     assert "top rung" in drop_verdict([{"rung": "sim_planning", "rates": [0.0]}])
+    # a ladder that starts lower down blames nothing it did not run
+    alone = drop_verdict([{"rung": "avid", "rates": [0.0]}])
+    assert "planner settings" not in alone and f"diagnose.rungs=[{','.join(RUNGS)}]" in alone

@@ -414,8 +414,14 @@ def drop_verdict(rows: list[dict[str, Any]]) -> str:
                     f"({upper['rates'][0]:.0%} at stage 1) and '{lower['rung']}' "
                     f"({lower['rates'][0]:.0%}): the component that rung adds fails.")
     if rows[0]["rates"][0] < 0.5:
-        return (f"Already the top rung '{rows[0]['rung']}' fails at stage 1 "
-                f"({rows[0]['rates'][0]:.0%}): the planner settings or the task itself.")
+        first = rows[0]["rung"]
+        if first == RUNGS[0]:
+            return (f"Already the top rung '{first}' fails at stage 1 "
+                    f"({rows[0]['rates'][0]:.0%}): the planner settings or the task itself.")
+        above = ",".join(RUNGS[:RUNGS.index(first) + 1])
+        return (f"The first rung run, '{first}', fails at stage 1 ({rows[0]['rates'][0]:.0%}); "
+                f"the rungs above it were not run, so this does not say which component "
+                f"breaks (diagnose.rungs=[{above}]).")
     return "No rung drops by 20 points or more at stage 1."
 
 
