@@ -32,25 +32,19 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
+import tempfile
 import time
 from pathlib import Path
 
 import torch
+from bench_planner import median_ms  # this folder is on sys.path when run as a script
 
 import avid_rl  # noqa: F401  (torch before dm_control)
 
 
-def timed(fn, repeats: int, warmup: int = 1) -> float:
-    """Median seconds of ``fn()`` over ``repeats`` calls after ``warmup`` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def timed(fn, repeats: int) -> float:
+    """Median seconds of ``fn()`` (bench_planner's timer, after its two warm-up calls)."""
+    return median_ms(fn, repeats) / 1e3
 
 
 def fmt(seconds: float) -> str:
@@ -77,15 +71,13 @@ def main() -> None:
     from avid_rl.runs.phases import collect_phase, encode, load_dataset
     from avid_rl.threads import configure_threads
     from avid_rl.translation.train import CycleGANTrainer, build_cyclegan, resolve_config
-    from avid_rl.world_model.loss import WorldModelLoss
-    from avid_rl.world_model.train import _cfg as world_model_train_cfg
-    from avid_rl.world_model.train import sample_sequences
+    from avid_rl.world_model.train import train_world_model
 
     with initialize_config_dir(config_dir(), version_base="1.3"):
         cfg = compose("config", overrides=[f"preset={args.preset}", *args.overrides])
     threads = configure_threads(cfg.get("threads"))
     t_start = time.monotonic()
-    collect, data = collect_phase(cfg)
+    _, data = collect_phase(cfg)
     human = torch.cat([load_dataset(data, "human_demos").frames.get(keys.PIXELS),
                        load_dataset(data, "human_random").frames.get(keys.PIXELS)])
     robot_ds = load_dataset(data, "robot_random")
@@ -113,26 +105,21 @@ def main() -> None:
                             "unit_s": timed(gan_step, args.steps),
                             "what": f"steps (batch {bs})"}
 
-    # world model
+    # world model: its own training loop (pictures off), the slope between two lengths
     model = build_world_model(cfg)
-    c = world_model_train_cfg(to_plain(cfg.world_model.train))
-    B, T = int(c["batch_size"]), int(c["seq_len"])
-    loss_fn = WorldModelLoss(model, obs_std=c["obs_std"], free_nats=c["free_nats"],
-                             overshoot=c["overshoot"], kl_balance=c["kl_balance"],
-                             kl_scale=c["kl_scale"])
-    opt = torch.optim.Adam(model.parameters(), lr=c["lr"])
-    buffer = robot_ds.sequence_buffer(T, B * T, generator=torch.Generator().manual_seed(0))
+    wm_train = to_plain(cfg.world_model.train)
+    B, T = int(wm_train["batch_size"]), int(wm_train["seq_len"])
 
-    def wm_step() -> None:
-        losses = loss_fn(sample_sequences(buffer, B, T))
-        loss = sum(v for k, v in losses.items() if k.startswith("loss_"))
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+    def wm_run(steps: int) -> float:
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            train_world_model(model, robot_ds, {**wm_train, "steps": steps, "pictures": False,
+                                                "resume": False}, out)
+            return time.perf_counter() - t0
 
-    model.train()
-    wm_unit = timed(wm_step, args.steps)
-    rows["world_model"] = {"count": int(c["steps"]), "unit_s": wm_unit,
+    wm_run(2)  # warm-up
+    wm_unit = (wm_run(2 + args.steps) - wm_run(2)) / args.steps
+    rows["world_model"] = {"count": int(wm_train["steps"]), "unit_s": wm_unit,
                            "what": f"steps (batch {B} x {T})"}
     model.eval()
 
@@ -199,7 +186,6 @@ def main() -> None:
                                "phases": rows, "total_s": total}, indent=2))
     print(f"wrote {out}. Rerun: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python "
           f"benchmarks/bench_preset_cost.py --preset {args.preset} [-- overrides]")
-    del collect
 
 
 if __name__ == "__main__":
