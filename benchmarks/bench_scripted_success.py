@@ -1,6 +1,7 @@
 """Scripted-demo success rates (all stages) per task x embodiment, plus random actions.
 
 Run: .venv/bin/python benchmarks/bench_scripted_success.py [--episodes 50] [--max-speed 0.6]
+     [--control-timestep 0.05] [--tasks coffee cup_retrieval]
 Each episode uses a fresh seed (env random_state and controller rng = seed). Also prints
 how often uniformly random robot actions reach stage 1 within the same step budget.
 """
@@ -25,14 +26,18 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=150)
     parser.add_argument("--max-speed", type=float, default=0.6)
     parser.add_argument("--noise", type=float, default=0.1)
+    parser.add_argument("--control-timestep", type=float, default=0.05,
+                        help="seconds per action (the main job's env.control_timestep)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), choices=TASK_NAMES)
     parser.add_argument("--figure", default=None,
                         help="write a PNG strip of each combination's seed-0 demo here")
     args = parser.parse_args()
     strips = []
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
-    for task in TASK_NAMES:
+    for task in args.tasks:
         for embodiment in ("robot", "human"):
-            env = make_composer_env(task, embodiment, random_state=0, max_speed=args.max_speed)
+            env = make_composer_env(task, embodiment, random_state=0, max_speed=args.max_speed,
+                                    control_timestep=args.control_timestep)
             successes, lengths, stage_counts = 0, [], np.zeros(env.task.num_stages)
             start = time.perf_counter()
             for seed in tqdm(range(args.episodes), desc=f"{task}/{embodiment}", leave=False):
@@ -55,7 +60,8 @@ def main() -> None:
             print(f"{task:14s} {embodiment:6s} all-stage success {rate:.2f} "
                   f"({successes}/{args.episodes}); per-stage cumulative [{per_stage}]; "
                   f"mean demo length {mean_len:.1f} steps; {elapsed:.1f} s")
-        env = make_composer_env(task, "robot", random_state=0, max_speed=args.max_speed)
+        env = make_composer_env(task, "robot", random_state=0, max_speed=args.max_speed,
+                                control_timestep=args.control_timestep)
         rng = np.random.RandomState(12345)
         reached = 0
         for seed in range(args.episodes):
