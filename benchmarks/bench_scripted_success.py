@@ -32,12 +32,13 @@ def main() -> None:
     parser.add_argument("--figure", default=None,
                         help="write a PNG strip of each combination's seed-0 demo here")
     args = parser.parse_args()
+    env_kwargs = {"random_state": 0, "max_speed": args.max_speed,
+                  "control_timestep": args.control_timestep}
     strips = []
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
     for task in args.tasks:
         for embodiment in ("robot", "human"):
-            env = make_composer_env(task, embodiment, random_state=0, max_speed=args.max_speed,
-                                    control_timestep=args.control_timestep)
+            env = make_composer_env(task, embodiment, **env_kwargs)
             successes, lengths, stage_counts = 0, [], np.zeros(env.task.num_stages)
             start = time.perf_counter()
             for seed in tqdm(range(args.episodes), desc=f"{task}/{embodiment}", leave=False):
@@ -60,8 +61,7 @@ def main() -> None:
             print(f"{task:14s} {embodiment:6s} all-stage success {rate:.2f} "
                   f"({successes}/{args.episodes}); per-stage cumulative [{per_stage}]; "
                   f"mean demo length {mean_len:.1f} steps; {elapsed:.1f} s")
-        env = make_composer_env(task, "robot", random_state=0, max_speed=args.max_speed,
-                                control_timestep=args.control_timestep)
+        env = make_composer_env(task, "robot", **env_kwargs)
         rng = np.random.RandomState(12345)
         reached = 0
         for seed in range(args.episodes):
