@@ -329,3 +329,32 @@ def test_arm_low_starts_the_open_gripper_beside_the_cup(task):
             assert ee[2] - cup[2] > CUP_HEIGHT + 0.02, (ee, cup)
         assert env.task.cup.axis_up(env.physics) > 0.99
         assert not env.task.unrecoverable(env.physics)
+
+
+def test_gripper_around_cup_starts_the_open_fingers_at_the_grasp():
+    """``gripper_around_cup`` (opt-in for random data) starts the open fingers around the
+    standing cup at its grasp height, so smooth random actions record real grasps (the
+    predicate's 0 -> 1 change) that the default settings never do."""
+    from avid_rl.data.collect import SmoothRandomPolicy
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT
+    from avid_rl.sim.tasks.coffee import AROUND_CUP_XY, AROUND_CUP_Z
+
+    assert "gripper_around_cup" in settings_for("coffee")
+    assert "gripper_around_cup" not in settings_for("coffee", opt_in=False)
+    env = make_composer_env("coffee", "robot", setting="gripper_around_cup", random_state=7)
+    grasped = 0
+    for episode in range(10):
+        env.reset()
+        ee = env.task.embodiment.ee_pos(env.physics)
+        cup = env.task.cup.bottom_pos(env.physics)
+        assert np.all(np.abs(ee[:2] - cup[:2]) <= AROUND_CUP_XY + 0.005), (ee, cup)
+        assert (AROUND_CUP_Z[0] - 0.01 <= ee[2] - cup[2] - CUP_GRASP_HEIGHT
+                <= AROUND_CUP_Z[1] + 0.01), (ee, cup)
+        assert env.task.stage == 0 and not env.task.embodiment.holding_cup(env.physics)
+        assert env.task.cup.axis_up(env.physics) > 0.99
+        policy = SmoothRandomPolicy(np.random.default_rng(episode))
+        policy.reset(None)
+        for _ in range(30):
+            env.step(policy(None))
+        grasped += env.task.stage >= 1  # the stage never goes back: reached at some step
+    assert grasped >= 1, grasped

@@ -18,6 +18,7 @@ VISUAL = {"contype": 0, "conaffinity": 0}
 
 CUP_RADIUS = 0.03
 CUP_HEIGHT = 0.08
+CUP_GRASP_HEIGHT = 0.052  # where fingers grasp the cup, above its bottom (its grasp site)
 CUP_MASS = 0.1
 HANDLE_RADIUS = 0.011
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from avid_rl.sim.props import CUP_GRASP_HEIGHT
 from avid_rl.sim.tasks import TASK_NAMES, _check_choice
 
-CUP_GRASP_HEIGHT = 0.052  # grasp point above the cup bottom (the cup's grasp site)
 CARRY_Z = 0.15  # tool centre point height when carrying the cup to the machine
 OPEN, CLOSE = -1.0, 1.0
 

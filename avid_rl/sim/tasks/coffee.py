@@ -5,20 +5,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, CoffeeMachine
+from avid_rl.sim.props import CUP_GRASP_HEIGHT, CUP_HEIGHT, CUP_RADIUS, CoffeeMachine
 from avid_rl.sim.sawyer import FINGER_OPEN, PAD_BELOW_TCP
 from avid_rl.sim.tasks.base import LIFT_HEIGHT, MACHINE_POS, AvidTask, _check_choice
 
 ARM_LOW_XY = 0.06  # m: how far from the cup's axis (per axis) ``arm_low`` starts the tcp
 ARM_LOW_Z = (0.04, 0.14)  # m: ... and how high
+AROUND_CUP_XY = 0.008  # m: ``gripper_around_cup``'s tcp offset from the cup's axis (per axis)
+AROUND_CUP_Z = (-0.012, 0.012)  # m: ... and from the grasp height
 
 
 class CoffeeTask(AvidTask):
     """Pick up the cup, put it upright in the machine's slot, go to (or press) the button."""
 
     NAME = "coffee"
-    SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low")
-    OPT_IN_SETTINGS = ("arm_low",)
+    SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
+                "gripper_around_cup")
+    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -55,12 +58,14 @@ class CoffeeTask(AvidTask):
     def _initial_state(self, physics, random_state) -> tuple[np.ndarray, bool]:
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
-        if self.setting in ("default", "arm_low"):
+        if self.setting in ("default", "arm_low", "gripper_around_cup"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
             if self.setting == "arm_low":
                 ee = self._arm_low_start(np.asarray(xy), random_state)
+            elif self.setting == "gripper_around_cup":
+                ee = self._around_cup_start(np.asarray(xy), random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
@@ -86,6 +91,15 @@ class CoffeeTask(AvidTask):
         if np.linalg.norm(xy - cup_xy) < CUP_RADIUS + FINGER_OPEN:
             z = max(z, CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
         return np.array([*xy, z])
+
+    @staticmethod
+    def _around_cup_start(cup_xy: np.ndarray, random_state) -> np.ndarray:
+        """``gripper_around_cup``: the person puts the open fingers around the standing cup
+        at its grasp height, so random segments hold the grasp itself (fingers closing on
+        the cup, then lifting it), which random motion from anywhere else almost never
+        records: the default settings' 261 random episodes hold no 0 -> 1 stage change."""
+        xy = cup_xy + random_state.uniform(-AROUND_CUP_XY, AROUND_CUP_XY, 2)
+        return np.array([*xy, CUP_GRASP_HEIGHT + random_state.uniform(*AROUND_CUP_Z)])
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
