@@ -1,11 +1,12 @@
 """What the random robot data shows of each stage, per setting: does it hold the transitions?
 
 The world model learns the dynamics only from what its data shows. An episode that *starts*
-at a stage (the person put the cup in the gripper) shows the stage, not how to reach it;
-only an episode whose stage goes up shows the transition (for coffee's stage 1: fingers
-closing on the standing cup, then lifting it). This counts both, per setting of the
-random robot data (the main job's cached collect phase for the overrides; collected if
-missing). The stage labels are the simulator's: a diagnostic, never AVID's reward.
+with a stage's predicate true (the person put the cup in the gripper) shows the stage, not
+how to reach it; only an episode where the predicate turns true (an onset) shows the
+transition (for coffee's stage 1: fingers closing on the standing cup, then lifting it).
+This counts both, per stage predicate and per setting of the random robot data (the main
+job's cached collect phase for the overrides; collected if missing). The predicates are
+the simulator's: a diagnostic, never AVID's reward.
 
 Rerun (figures in docs/diagnose.md):
 
@@ -42,32 +43,38 @@ def main() -> None:
     segments = meta["settings"]  # the setting of each of the n + 1 segments
     bounds = episode_bounds(frames.get(keys.EPISODE))
     per_segment = max(1, -(-len(bounds) // len(segments)))  # as collect._collect splits them
-    stage = frames.get(keys.STAGE)
+    predicates = frames.get(keys.STATE).get("predicates").bool()  # [N, S], per frame
+    stages = range(1, predicates.shape[1] + 1)
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for e, (a, b) in enumerate(bounds):
         row = rows[segments[min(e // per_segment, len(segments) - 1)]]
-        s = stage[a:b]
+        p = predicates[a:b]
         row["episodes"] += 1
         row["frames"] += b - a
-        row["start_at_1+"] += int(s[0] >= 1)
-        for i in range(1, int(cfg.task.num_stages) + 1):
-            row[f"to_{i}"] += int(s[0] < i <= int(s.max()))
-            row[f"frames_at_{i}+"] += int((s >= i).sum())
-    stages = range(1, int(cfg.task.num_stages) + 1)
-    head = ["setting", "episodes", "frames", "start at stage ≥ 1",
-            *[f"reach stage {i} (from below)" for i in stages]]
-    print(f"random robot data, {cfg.task.name}: {len(bounds)} episodes, {stage.shape[0]} frames, "
-          f"segments {segments}")
+        for i in stages:
+            held = p[:, i - 1]
+            row[f"start_{i}"] += int(held[0])
+            # an onset: the predicate turns true after a frame where it was false
+            row[f"onset_{i}"] += int(bool((~held[:-1] & held[1:]).any()))
+            row[f"frames_{i}"] += int(held.sum())
+    head = ["setting", "episodes", *[f"stage {i}: start / onset / frames" for i in stages]]
+    print(f"random robot data, {cfg.task.name}: {len(bounds)} episodes, "
+          f"{predicates.shape[0]} frames, segments {segments}")
+    print("(per stage predicate: episodes where it holds at the start / episodes where it "
+          "turns true / frames where it holds)")
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     total: dict[str, int] = defaultdict(int)
+
+    def cells(row: dict[str, int]) -> str:
+        return " | ".join(f"{row[f'start_{i}']} / {row[f'onset_{i}']} / {row[f'frames_{i}']}"
+                          for i in stages)
+
     for name, row in rows.items():
         for k, v in row.items():
             total[k] += v
-        print(f"| {name} | {row['episodes']} | {row['frames']} | {row['start_at_1+']} | "
-              + " | ".join(str(row[f"to_{i}"]) for i in stages) + " |")
-    print(f"| all | {total['episodes']} | {total['frames']} | {total['start_at_1+']} | "
-          + " | ".join(str(total[f"to_{i}"]) for i in stages) + " |")
+        print(f"| {name} | {row['episodes']} | {cells(row)} |")
+    print(f"| all | {total['episodes']} | {cells(total)} |")
     out = Path("outputs/bench")
     out.mkdir(parents=True, exist_ok=True)
     (out / "random_data.json").write_text(json.dumps(
