@@ -33,6 +33,7 @@ def main() -> None:
     from hydra import compose, initialize_config_dir
 
     from avid_rl import config_dir, keys
+    from avid_rl.data.collect import segment_of
     from avid_rl.data.storage import episode_bounds, load_frames
     from avid_rl.runs.phases import collect_phase
 
@@ -42,12 +43,11 @@ def main() -> None:
     frames, meta = load_frames(data["robot_random"]["path"])
     segments = meta["settings"]  # the setting of each of the n + 1 segments
     bounds = episode_bounds(frames.get(keys.EPISODE))
-    per_segment = max(1, -(-len(bounds) // len(segments)))  # as collect._collect splits them
     predicates = frames.get(keys.STATE).get("predicates").bool()  # [N, S], per frame
     stages = range(1, predicates.shape[1] + 1)
     rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for e, (a, b) in enumerate(bounds):
-        row = rows[segments[min(e // per_segment, len(segments) - 1)]]
+        row = rows[segments[segment_of(e, len(bounds), len(segments))]]
         p = predicates[a:b]
         row["episodes"] += 1
         row["frames"] += b - a

@@ -138,6 +138,13 @@ class CollectionResult:
     success_rate: float | None = None
 
 
+def segment_of(episode: int, num_episodes: int, num_segments: int) -> int:
+    """Which of ``num_segments`` equal segments (one per setting change) episode
+    ``episode`` of ``num_episodes`` falls in; the last segment takes any remainder."""
+    per_segment = max(1, -(-num_episodes // num_segments))  # ceil
+    return min(episode // per_segment, num_segments - 1)
+
+
 def _collect(
     name: str,
     envs: Sequence[AvidEnv],
@@ -154,14 +161,13 @@ def _collect(
     start = time.perf_counter()
     seeds = []
     bar = tqdm(total=num_episodes, desc=f"collect {name}", unit="ep", leave=False)
-    segment = max(1, -(-num_episodes // len(envs)))  # ceil: equal segments per setting
     while len(episodes) < num_episodes:
         if attempts >= 3 * num_episodes + 10:
             raise RuntimeError(
                 f"{name}: only {len(episodes)} of {num_episodes} scripted demos succeeded in "
                 f"{attempts} attempts; the task or controller is broken"
             )
-        env = envs[min(len(episodes) // segment, len(envs) - 1)]
+        env = envs[segment_of(len(episodes), num_episodes, len(envs))]
         episode_seed = seed + attempts
         attempts += 1
         ep = record_episode(

@@ -42,7 +42,7 @@ class Cup(composer.Entity):
         body.add("geom", name="cup_handle", type="capsule", size=[0.007],
                  fromto=[0, -CUP_RADIUS, CUP_HEIGHT * 0.7, 0, -CUP_RADIUS - 0.018,
                          CUP_HEIGHT * 0.45], rgba=rgba, mass=1e-3, **VISUAL)
-        self._grasp_site = body.add("site", name="cup_grasp", pos=[0, 0, CUP_HEIGHT * 0.65],
+        self._grasp_site = body.add("site", name="cup_grasp", pos=[0, 0, CUP_GRASP_HEIGHT],
                                     size=[0.005], rgba=[0, 0, 0, 0])
         self._bottom_site = body.add("site", name="cup_bottom", pos=[0, 0, 0], size=[0.005],
                                      rgba=[0, 0, 0, 0])
