@@ -101,6 +101,9 @@ def _classifier_train(cfg: DictConfig) -> None:
     decay = float(OmegaConf.select(cfg, "classifier.train.approach_decay", default=1.0))
     if window < 0:
         raise ValueError(f"approach_positives={window}: must be >= 0 (0 = off)")
+    hold = int(OmegaConf.select(cfg, "classifier.train.hold_positives", default=0))
+    if hold < 0:
+        raise ValueError(f"hold_positives={hold}: must be >= 0 (0 = off)")
     if not 0.0 < decay <= 1.0:
         raise ValueError(f"approach_decay={decay}: must be in (0, 1] (1 = hard positives)")
 

@@ -380,6 +380,24 @@ def test_approach_positives_are_the_frames_just_before_each_instruction_frame() 
         approach_targets(frames, window=2, decay=0.0)
 
 
+def test_hold_positives_are_the_frames_after_each_mark_before_the_next_stage() -> None:
+    from avid_rl.translation import IdentityTranslator, hold_positives
+
+    n = 10  # one demo: instruction 0 at t=0, stage 1 at t=4, stage 2 at t=6
+    instr = torch.full((n,), -1)
+    instr[0], instr[4], instr[6] = 0, 1, 2
+    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
+    frames = TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
+                         keys.EPISODE: torch.zeros(n, dtype=torch.int64),
+                         keys.STEP: torch.arange(n)}, batch_size=[n])
+    pos = hold_positives(frames, IdentityTranslator(), window=3)
+    # stage 1's frames stop before stage 2's mark; the last stage's run to the demo's end
+    assert {s: v[:, 0, 0, 0].tolist() for s, v in pos.items()} == {1: [5], 2: [7, 8, 9]}
+    assert hold_positives(frames, IdentityTranslator(), window=0) == {}
+    with pytest.raises(ValueError, match="window"):
+        hold_positives(frames, IdentityTranslator(), window=-1)
+
+
 def test_oracle_translator_renders_from_the_robots_own_camera() -> None:
     """``translator=oracle`` gets the task's ``task.sim`` section and ``env.shadows``: with a
     camera probe set, its renders come from the camera the robot's observations come from

@@ -317,6 +317,42 @@ def test_soft_labelled_positives_teach_a_graded_score(head: str, tmp_path: Path)
         c.add_positives(1, at[:1], torch.tensor([0.0]))
 
 
+def test_success_heads_pass_alpha_where_soft_labels_pull_the_reward_below_it() -> None:
+    """classifier.build.success_heads: soft-labelled frames that look like the goal pull a
+    single head below alpha on the goal itself; the separate success head (hard positives
+    only) answers prob() above it, while log_prob() (the reward) keeps the soft slope."""
+    g = torch.Generator().manual_seed(0)
+    D = 2
+    goal, near, far = torch.tensor([2.0, 0.0]), torch.tensor([1.0, 0.0]), torch.tensor([-1.0, 0.0])
+
+    def around(x: torch.Tensor, n: int, spread: float = 0.05) -> torch.Tensor:
+        return x + spread * torch.randn(n, D, generator=g)
+
+    def fitted(success_heads: bool) -> StageClassifiers:
+        c = StageClassifiers(num_stages=1, latent_dim=D, hidden=[16], steps=1500, seed=0,
+                             success_heads=success_heads)
+        c.add_positives(1, around(goal, 10))
+        # the approach: half on top of the goal (the frame just before it looks the same)
+        c.add_positives(1, torch.cat([around(goal, 20), around(near, 20)]),
+                        torch.tensor([0.3] * 20 + [0.1] * 20))
+        c.set_background(around(far, 200))
+        c.fit()
+        return c
+
+    single, split = fitted(False), fitted(True)
+    with torch.no_grad():
+        assert float(single.prob(goal, 1)) < 0.8  # the paper's alpha is out of reach
+        assert float(split.prob(goal, 1)) > 0.8
+        reward = split.log_prob(torch.stack([goal, near, far]), 1)
+    assert reward[0] > reward[1] > reward[2], reward  # the reward still says "closer"
+    assert torch.allclose(split.log_prob(goal, 1), single.log_prob(goal, 1), atol=0.3)
+    state = split.state_dict()
+    assert any(k.startswith("success.") for k in state)
+    again = StageClassifiers(num_stages=1, latent_dim=D, hidden=[16], success_heads=True)
+    again.load_state_dict(state)
+    assert torch.allclose(again.prob(goal, 1), split.prob(goal, 1))
+
+
 def test_quadratic_head_scores_fall_off_away_from_the_goal() -> None:
     """head=quadratic: separates like the MLP, and log C only falls along any ray leaving
     the goal's centre (the planner cannot find a far-away region that scores high)."""

@@ -60,6 +60,8 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "algorithm.retrain.classifier_restart": ("algorithm.retrain.classifier_restart", False),
     "algorithm.stop_at": ("algorithm.stop_at", "first"),
     "translator.build.shadows": ("translator.build.shadows", False),
+    "classifier.train.hold_positives": ("classifier.train.hold_positives", 0),
+    "classifier.build.success_heads": ("classifier.build.success_heads", False),
 }
 
 
@@ -308,11 +310,13 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
             classifiers.add_positives(stage, images)
         margin = OmegaConf.select(cfg, "classifier.train.demo_negatives", default=None)
         window = int(OmegaConf.select(cfg, "classifier.train.approach_positives", default=0))
-        if (margin is not None or window > 0) and translator is not None:
+        hold = int(OmegaConf.select(cfg, "classifier.train.hold_positives", default=0))
+        if (margin is not None or window > 0 or hold > 0) and translator is not None:
             from avid_rl.translation import (
                 approach_positives,
                 approach_targets,
                 demo_negatives,
+                hold_positives,
             )
 
             demos = load_dataset(data, "human_demos").frames.to_tensordict()
@@ -323,6 +327,8 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
             targets = approach_targets(demos, window, decay)
             for stage, images in approach_positives(demos, translator, window).items():
                 classifiers.add_positives(stage, images, targets[stage])
+            for stage, images in hold_positives(demos, translator, hold).items():
+                classifiers.add_positives(stage, images)
         robot = load_dataset(data, "robot_random").frames
         pixels = robot.get(keys.PIXELS).contiguous()
         losses = classifiers.fit(encode=lambda px: encode(world_model, px),

@@ -6,6 +6,7 @@ from avid_rl.translation.instructions import (
     approach_positives,
     approach_targets,
     demo_negatives,
+    hold_positives,
     instruction_images,
     save_instruction_figure,
 )
@@ -36,6 +37,7 @@ __all__ = [
     "build_translator",
     "fidelity_report",
     "demo_negatives",
+    "hold_positives",
     "instruction_images",
     "l1_error",
     "load_translator",

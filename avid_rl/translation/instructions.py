@@ -200,6 +200,31 @@ def approach_positives(frames: TensorDictBase, translate: Callable, window: int
     return _translated_demo_frames(frames, translate, select)
 
 
+def hold_positives(frames: TensorDictBase, translate: Callable, window: int
+                   ) -> dict[int, torch.Tensor]:
+    """``{i: uint8 [m_i, H, W, 3]}``: up to ``window`` translated demo frames just *after*
+    each stage-i instruction frame (i >= 1), as extra hard positives for C_i.
+
+    Stage i is done on them too (the demo has not reached stage i+1's mark yet), so they
+    are positives by the person's own marks. Ten instruction frames leave C_i a narrow bump
+    around each; the frames after the mark widen it over the poses a finished stage
+    takes (docs/diagnose.md). ``window=0`` gives nothing (the paper).
+    """
+    _check_frames(frames)
+    if window < 0:
+        raise ValueError(f"window must be >= 0, got {window}")
+    if window == 0:
+        return {}
+
+    def select(stage: int, t: torch.Tensor, marks: dict[int, int]) -> torch.Tensor:
+        if stage == 0:
+            return torch.zeros_like(t, dtype=torch.bool)
+        end = marks.get(stage + 1, int(t.max()) + 1)
+        return (t > marks[stage]) & (t <= marks[stage] + window) & (t < end)
+
+    return _translated_demo_frames(frames, translate, select)
+
+
 def approach_targets(frames: TensorDictBase, window: int, decay: float
                      ) -> dict[int, torch.Tensor]:
     """``{i: float [m_i]}``: the soft label ``decay**k`` of each frame

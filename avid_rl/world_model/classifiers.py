@@ -72,7 +72,8 @@ class StageClassifiers(nn.Module):
                  steps: int = 500, noise_std: float = 0.0,
                  other_positives_as_negatives: bool = True, head: str = "mlp",
                  metric_rank: int | None = None, hard_negatives: int = 1,
-                 labelled_negative_share: float = 0.0, seed: int = 0) -> None:
+                 labelled_negative_share: float = 0.0, success_heads: bool = False,
+                 seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
@@ -104,6 +105,16 @@ class StageClassifiers(nn.Module):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.heads = nn.ModuleList(self._head(self.hidden) for _ in range(num_stages + 1))
+        # success_heads: a second head per stage, trained on the hard positives only, for
+        # prob() (alpha tests, queries, evaluation stops); the first keeps every soft label
+        # and gives log_prob() (the planner's reward). Soft approach labels give the reward
+        # its slope but pull C below alpha at the goal itself (docs/diagnose.md).
+        self.success: nn.ModuleList | None = None
+        if success_heads:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed + 1)
+                self.success = nn.ModuleList(self._head(self.hidden)
+                                             for _ in range(num_stages + 1))
         # per-head input standardisation, set by fit() from that head's training set: the
         # latent scale is arbitrary (early in training the KL keeps it tiny)
         self.register_buffer("input_loc", torch.zeros(num_stages + 1, latent_dim))
@@ -201,14 +212,18 @@ class StageClassifiers(nn.Module):
 
     # ------------------------------------------------------------------------- model
     def logits(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
-        """Logit of C_stage for latents ``[..., D]`` -> ``[...]``."""
+        """Logit of C_stage for latents ``[..., D]`` -> ``[...]`` (the reward's head)."""
+        return self._logits(latent, stage, self.heads)
+
+    def _logits(self, latent: torch.Tensor, stage: int, heads: nn.ModuleList) -> torch.Tensor:
         self._check(stage)
         x = (latent - self.input_loc[stage]) / self.input_scale[stage]
-        return self.heads[stage](x).squeeze(-1)
+        return heads[stage](x).squeeze(-1)
 
     def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
-        """C_stage(latent) in (0, 1), shape ``[...]``."""
-        return torch.sigmoid(self.logits(latent, stage))
+        """C_stage(latent) in (0, 1), shape ``[...]``: what alpha is tested against (the
+        success head when there are separate ones)."""
+        return torch.sigmoid(self._logits(latent, stage, self.success or self.heads))
 
     def log_prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
         """log C_stage(latent) (numerically stable), shape ``[...]``: the planner's reward."""
@@ -259,16 +274,23 @@ class StageClassifiers(nn.Module):
             lab = labelled[0].to(device) if labelled else None
             if restart:
                 self._restart_head(int(stage), device)
-            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps,
-                                                self._targets(stage).to(device), lab)
+            targets = self._targets(stage).to(device)
+            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps, targets, lab)
+            hard = targets >= 1.0
+            if self.success is not None and bool(hard.any()):
+                self._fit_head(int(stage), pos[hard], neg, steps, targets[hard], lab,
+                               heads=self.success)
         return losses
 
     def _restart_head(self, stage: int, device: torch.device) -> None:
         # seeded from the sampler's generator, so a resumed run restarts as an unbroken one
-        seed = int(torch.randint(2**62, (1,), generator=self.generator))
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            self.heads[stage] = self._head(self.hidden).to(device)
+        for heads in (self.heads, self.success):
+            if heads is None:
+                continue
+            seed = int(torch.randint(2**62, (1,), generator=self.generator))
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                heads[stage] = self._head(self.hidden).to(device)
 
     def _targets(self, stage: int) -> torch.Tensor:
         if self.positive_targets[stage] is not None:
@@ -276,7 +298,7 @@ class StageClassifiers(nn.Module):
         return torch.ones(0 if self.positives[stage] is None else len(self.positives[stage]))
 
     def _negative_batch(self, stage: int, neg: torch.Tensor, labelled: torch.Tensor | None,
-                        n: int) -> torch.Tensor:
+                        n: int, heads: nn.ModuleList | None = None) -> torch.Tensor:
         """``n`` negatives for one step: ``labelled_negative_share`` of them from the
         labelled negatives (when any), the rest uniform over all negatives; with
         ``hard_negatives = m`` each part is the top 1/m by logit of m times as many draws."""
@@ -292,16 +314,19 @@ class StageClassifiers(nn.Module):
             x = source[idx]
             if self.hard_negatives > 1:
                 with torch.no_grad():
-                    x = x[self.logits(x, stage).topk(k).indices]
+                    x = x[self._logits(x, stage, heads or self.heads).topk(k).indices]
             parts.append(x)
         return torch.cat(parts)
 
     def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int,
-                  targets: torch.Tensor, labelled: torch.Tensor | None = None) -> float:
-        both = torch.cat([pos, neg])
-        self.input_loc[stage] = both.mean(0)
-        self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
-        head = self.heads[stage]
+                  targets: torch.Tensor, labelled: torch.Tensor | None = None,
+                  heads: nn.ModuleList | None = None) -> float:
+        if heads is None:  # the reward's head sets the input standardisation both share
+            heads = self.heads
+            both = torch.cat([pos, neg])
+            self.input_loc[stage] = both.mean(0)
+            self.input_scale[stage] = both.std(0).clamp(min=1e-6) if len(both) > 1 else 1.0
+        head = heads[stage]
         if isinstance(head, QuadraticHead):
             with torch.no_grad():  # the centre: the positives' mean, weighted by target
                 centre = (targets[:, None] * pos).sum(0) / targets.sum()
@@ -312,11 +337,11 @@ class StageClassifiers(nn.Module):
         for _ in range(steps):
             ip = torch.randint(len(pos), (half,), generator=self.generator)
             x = torch.cat([pos[ip.to(pos.device)],
-                           self._negative_batch(stage, neg, labelled, half)])
+                           self._negative_batch(stage, neg, labelled, half, heads)])
             if self.noise_std > 0:
                 x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
             y = torch.cat([targets[ip.to(targets.device)], torch.zeros(half).to(targets)]).to(x)
-            loss = F.binary_cross_entropy_with_logits(self.logits(x, stage), y)
+            loss = F.binary_cross_entropy_with_logits(self._logits(x, stage, heads), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -1,0 +1,141 @@
+"""Do AVID's classifiers, before any feedback, fire where a stage is done on the robot?
+
+AVID's C_i learns from the translated instruction images (positives) and the random
+robot frames (negatives). The scripted robot demos are in neither, and they do each
+stage on the robot, so they are a clean test: C_i should pass alpha at a stage's onset
+(the first frame its predicate holds) and stay below alpha well before it. For each
+stage this prints, from the main job's cached phases for the overrides (trained if
+missing):
+
+- C_i on its own instruction images (median, share above alpha): a classifier that
+  cannot pass alpha there never makes Algorithm 1 ask;
+- over the scripted robot demos: the share whose highest C_i over the onset and the 3
+  frames after passes alpha ("hit"), and the share whose C_i passes alpha 4 or more
+  frames *before* the onset ("early": a false stop on the way);
+- on the random robot frames (the negatives' own pool): recall and false-positive rate
+  at alpha against the simulator's predicates.
+
+It also draws C_i along the demos, aligned at each stage's onset (median and the
+10-90 % band). The predicates are the simulator's: a diagnostic, never AVID's reward.
+
+Rerun (figures in docs/diagnose.md):
+
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_classifiers.py -- translator=oracle
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_classifiers.py -- \
+        translator=oracle classifier.train.hold_positives=3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+import avid_rl  # noqa: F401  (torch before dm_control)
+
+BEFORE, AFTER = 12, 8  # steps drawn around each onset
+EARLY = 4  # "early" = above alpha at least this many steps before the onset
+
+
+def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Tensor
+                  ) -> tuple[list[float], list[float], list[torch.Tensor]]:
+    """Per episode with an onset: the highest score over onset..onset+3, the highest score
+    at least ``EARLY`` steps before it, and the scores from ``BEFORE`` steps before to
+    ``AFTER`` after (NaN-padded)."""
+    hits, early, curves = [], [], []
+    for ep in torch.unique(episodes).tolist():
+        idx = torch.nonzero(episodes == ep).flatten()
+        on = torch.nonzero(labels[idx]).flatten()
+        if not len(on):
+            continue
+        t = int(on[0])
+        s = scores[idx]
+        hits.append(float(s[t:t + 4].max()))
+        early.append(float(s[:t - EARLY + 1].max()) if t - EARLY + 1 > 0 else 0.0)
+        curve = torch.full((BEFORE + AFTER + 1,), float("nan"))
+        lo, hi = max(0, t - BEFORE), min(len(s), t + AFTER + 1)
+        curve[lo - t + BEFORE:hi - t + BEFORE] = s[lo:hi]
+        curves.append(curve)
+    return hits, early, curves
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--png", default="outputs/bench/classifiers_on_demos.png")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
+    args = parser.parse_args()
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from hydra import compose, initialize_config_dir
+
+    from avid_rl import config_dir, keys
+    from avid_rl.diagnostics.ladder import stage_labels
+    from avid_rl.runs.phases import encode, load_dataset, load_instructions, trained_components
+
+    with initialize_config_dir(config_dir(), version_base="1.3"):
+        preset = [] if any(o.startswith("preset=") for o in args.overrides) else ["preset=quick"]
+        cfg = compose("config", overrides=[*preset, *args.overrides])
+    summary, _, world_model, clf = trained_components(cfg)
+    alpha = float(cfg.algorithm.alpha)
+    instructions = load_instructions(summary["instructions"])
+    demos = load_dataset(summary["data"], "robot_demos").frames.to_tensordict()
+    robot = load_dataset(summary["data"], "robot_random").frames.to_tensordict()
+    out: dict = {"overrides": args.overrides, "task": cfg.task.name, "alpha": alpha,
+                 "stages": {}}
+    with torch.no_grad():
+        z_demo = encode(world_model, demos.get(keys.PIXELS))
+        z_robot = encode(world_model, robot.get(keys.PIXELS))
+        lab_demo, lab_robot = stage_labels(demos), stage_labels(robot)
+        stages = [s for s in sorted(instructions) if s > 0]
+        fig, axes = plt.subplots(1, len(stages), figsize=(4 * len(stages), 3.2), squeeze=False)
+        print(f"{cfg.task.name}, alpha {alpha}, {' '.join(args.overrides) or 'quick defaults'}")
+        print("| stage | C on its instruction images: median, > alpha | scripted demos: hit, "
+              "early | random frames: recall, false-positive rate |")
+        print("|---|---|---|---|")
+        for ax, s in zip(axes[0], stages, strict=True):
+            own = clf.prob(encode(world_model, instructions[s]), s)
+            c_demo, c_robot = clf.prob(z_demo, s), clf.prob(z_robot, s)
+            hits, early, curves = onset_windows(c_demo, lab_demo[:, s],
+                                                demos.get(keys.EPISODE).flatten())
+            pos = lab_robot[:, s]
+            row = {
+                "instruction_median": round(float(own.median()), 3),
+                "instruction_above_alpha": round(float((own > alpha).float().mean()), 3),
+                "demos": len(hits),
+                "hit": round(sum(h > alpha for h in hits) / max(len(hits), 1), 3),
+                "early": round(sum(e > alpha for e in early) / max(len(early), 1), 3),
+                "random_recall": round(float((c_robot[pos] > alpha).float().mean()), 3)
+                if pos.any() else None,
+                "random_false_positive_rate": round(float((c_robot[~pos] > alpha).float()
+                                                          .mean()), 4),
+            }
+            out["stages"][s] = row
+            recall = "-" if row["random_recall"] is None else f"{row['random_recall']:.2f}"
+            print(f"| {s} | {row['instruction_median']:.2f}, {row['instruction_above_alpha']:.0%}"
+                  f" | {row['hit']:.0%}, {row['early']:.0%} of {row['demos']} | {recall}, "
+                  f"{row['random_false_positive_rate']:.3f} |")
+            if curves:
+                c = torch.stack(curves)
+                steps = torch.arange(-BEFORE, AFTER + 1)
+                ax.fill_between(steps, c.nanquantile(0.1, 0), c.nanquantile(0.9, 0), alpha=0.3)
+                ax.plot(steps, c.nanmedian(0).values, label="median over demos")
+            ax.axhline(alpha, color="k", ls="--", lw=0.8, label="alpha")
+            ax.axvline(0, color="r", lw=0.8, label="onset")
+            ax.set(title=f"C_{s} along the scripted robot demos", xlabel="steps from onset",
+                   ylim=(0, 1))
+        axes[0][0].legend(loc="upper left", fontsize=7)
+        fig.suptitle(" ".join(args.overrides) or "quick defaults", fontsize=8)
+        fig.tight_layout()
+        Path(args.png).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.png, dpi=110)
+    print(f"picture: {args.png}")
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
