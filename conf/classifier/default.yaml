@@ -20,6 +20,10 @@ build:
   # successes and EXPLORE "no"s) once there are any; 0 = uniform over all negatives, where
   # a few key presses drown in thousands of background frames. docs/diagnose.md.
   labelled_negative_share: 0.0
+  # A second head per stage trained on the hard positives only (instruction, hold and
+  # confirmed goal images) answers C > alpha (queries, stops); the soft-labelled head stays
+  # the planner's reward. false = one head for both (the paper). docs/diagnose.md.
+  success_heads: false
   seed: ${seed}
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
@@ -35,3 +39,8 @@ train:
   # Their soft labels: the frame k steps before the instruction frame is labelled decay**k,
   # so log C_i is taught a time-to-goal along the approach; 1.0 = hard positives.
   approach_decay: 1.0
+  # The translated demo frames up to this many steps after each instruction frame (before
+  # the next stage's mark) as extra hard positives for C_i: the stage is done on them too,
+  # and ten instruction frames alone leave C_i a narrow bump each; 0 = the paper.
+  # docs/diagnose.md.
+  hold_positives: 0
