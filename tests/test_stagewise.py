@@ -366,6 +366,22 @@ def test_query_schedule() -> None:
         query_schedule(0, 2)
 
 
+def test_explore_actions_hold_the_gripper_command_when_asked() -> None:
+    """algorithm.explore_hold_grip: one gripper command (its sign opens or closes) for the
+    whole EXPLORE segment, so a random close can grip; the arm's moves stay random, and
+    the same draws are taken (a run without it is unchanged)."""
+    import numpy as np
+
+    from avid_rl.learning.explore import explore_actions
+
+    free = explore_actions(np.random.default_rng(0), 50, 4, 0.5)
+    held = explore_actions(np.random.default_rng(0), 50, 4, 0.5, hold_grip=True)
+    assert torch.equal(free[:, :3], held[:, :3]) and free.abs().max() <= 0.5
+    assert held[:, 3].eq(held[0, 3]).all() and held[0, 3] == free[0, 3]
+    assert len(set(free[:, 3].sign().tolist())) == 2  # i.i.d.: the fingers flip
+    assert explore_actions(np.random.default_rng(0), 0, 4, hold_grip=True).shape == (0, 4)
+
+
 class PoolRecorder(FixedClassifiers):
     def fit(self, encode, negatives_pool: torch.Tensor, steps: int) -> None:
         super().fit(encode, negatives_pool, steps)

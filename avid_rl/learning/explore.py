@@ -14,11 +14,17 @@ import torch
 
 
 def explore_actions(rng: np.random.Generator, steps: int, action_dim: int,
-                    scale: float = 1.0) -> torch.Tensor:
-    """``steps`` uniform random actions in [-scale, scale]^A (clamped to [-1, 1]), float32."""
+                    scale: float = 1.0, hold_grip: bool = False) -> torch.Tensor:
+    """``steps`` uniform random actions in [-scale, scale]^A (clamped to [-1, 1]), float32.
+
+    ``hold_grip`` draws the last dimension (the gripper: > 0 closes) once and keeps it for
+    every step: i.i.d. draws flip the fingers every step or two, so a random move from a
+    pose around the handle or cup never keeps them closed long enough to grip it."""
     if steps < 0:
         raise ValueError(f"explore steps must be >= 0, got {steps}")
     actions = rng.uniform(-1.0, 1.0, (steps, action_dim)) * scale
+    if hold_grip and steps:
+        actions[:, -1] = actions[0, -1]
     return torch.as_tensor(actions, dtype=torch.float32).clamp(-1.0, 1.0)
 
 

@@ -194,6 +194,7 @@ class AlgorithmConfig:
     explore_steps: int = 10
     explore_queries: int = 3
     explore_scale: float = 0.5  # random action magnitude in EXPLORE
+    explore_hold_grip: bool = False  # one gripper command for the whole EXPLORE segment
     explore_negatives: bool = True  # EXPLORE frames answered "no" become negatives too
     reset_after_failure: bool = True  # after a "no", reset with C_{stage-1} (paper §IV-B text)
     reverse: bool = True  # run the algorithm in reverse after the last stage
@@ -612,7 +613,7 @@ class StageWiseTrainer:
         cfg = self.cfg
         query_after = set(query_schedule(cfg.explore_steps, cfg.explore_queries))
         actions = explore_actions(self.np_rng, cfg.explore_steps, self.action_dim,
-                                  cfg.explore_scale)
+                                  cfg.explore_scale, hold_grip=cfg.explore_hold_grip)
         for t, action in enumerate(actions, start=1):
             self._env_step(action, goal)
             if t in query_after:
