@@ -338,16 +338,22 @@ def test_oracle_translator_renders_paired_states_lazily(monkeypatch) -> None:
         OracleTranslator("coffee").translate_frames(frames.exclude(PAIRED_STATE))
 
 
+def one_demo(n: int, marks: dict[int, int]) -> TensorDict:
+    """One demo of ``n`` 2x2 frames whose pixels are their time step, instruction ``i``
+    marked at step ``marks[i]``."""
+    instr = torch.full((n,), -1)
+    for stage, t in marks.items():
+        instr[t] = stage
+    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
+    return TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
+                       keys.EPISODE: torch.zeros(n, dtype=torch.int64),
+                       keys.STEP: torch.arange(n)}, batch_size=[n])
+
+
 def test_demo_negatives_are_frames_before_each_stage_boundary() -> None:
     from avid_rl.translation import IdentityTranslator, demo_negatives
 
-    n = 10  # one demo: instruction 0 at t=0, stage 1 at t=4, stage 2 at t=9
-    instr = torch.full((n,), -1)
-    instr[0], instr[4], instr[9] = 0, 1, 2
-    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
-    frames = TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
-                         keys.EPISODE: torch.zeros(n, dtype=torch.int64),
-                         keys.STEP: torch.arange(n)}, batch_size=[n])
+    frames = one_demo(10, {0: 0, 1: 4, 2: 9})
     neg = demo_negatives(frames, IdentityTranslator(), margin=2)
     t = {s: v[:, 0, 0, 0].tolist() for s, v in neg.items()}
     assert t == {0: [4, 5, 6, 7, 8, 9], 1: [0, 1, 2], 2: [0, 1, 2, 3, 4, 5, 6, 7]}
@@ -383,13 +389,7 @@ def test_approach_positives_are_the_frames_just_before_each_instruction_frame() 
 def test_hold_positives_are_the_frames_after_each_mark_before_the_next_stage() -> None:
     from avid_rl.translation import IdentityTranslator, hold_positives
 
-    n = 10  # one demo: instruction 0 at t=0, stage 1 at t=4, stage 2 at t=6
-    instr = torch.full((n,), -1)
-    instr[0], instr[4], instr[6] = 0, 1, 2
-    pixels = torch.arange(n, dtype=torch.uint8)[:, None, None, None].expand(n, 2, 2, 3)
-    frames = TensorDict({keys.PIXELS: pixels.clone(), keys.INSTRUCTION: instr,
-                         keys.EPISODE: torch.zeros(n, dtype=torch.int64),
-                         keys.STEP: torch.arange(n)}, batch_size=[n])
+    frames = one_demo(10, {0: 0, 1: 4, 2: 6})
     pos = hold_positives(frames, IdentityTranslator(), window=3)
     # stage 1's frames stop before stage 2's mark; the last stage's run to the demo's end
     assert {s: v[:, 0, 0, 0].tolist() for s, v in pos.items()} == {1: [5], 2: [7, 8, 9]}
