@@ -60,6 +60,7 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     wm = PHASE_INPUTS["world_model"]
     without = OmegaConf.to_container(base, resolve=False)
     del without["world_model"]["build"]["proprio_dim"]
+    del without["world_model"]["build"]["proprio_head"]
     for key in ("proprio", "proprio_keys"):
         del without["world_model"]["train"][key]
     assert phase_key(base, wm) == phase_key(OmegaConf.create(without), wm)
@@ -70,6 +71,9 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     on_grip = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4",
                         "world_model.train.proprio=1", "world_model.train.proprio_keys=[grip]")
     assert phase_key(on_grip, wm) != phase_key(on, wm)
+    tied = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4",
+                     "world_model.build.proprio_head=latent", "world_model.train.proprio=1")
+    assert phase_key(tied, wm) != phase_key(on, wm)
     oracle, tr = smoke_cfg(tmp_path, "translator=oracle"), PHASE_INPUTS["translator"]
     no_shadows = OmegaConf.to_container(oracle, resolve=False)
     del no_shadows["translator"]["build"]["shadows"]

@@ -152,6 +152,31 @@ def test_proprio_head_asks_the_latent_for_the_robots_own_readings(squares, tmp_p
     assert load_world_model(tmp_path / "world_model.pt").proprio_net is not None
 
 
+def test_latent_proprio_head_makes_the_readings_the_first_latent_coordinates(squares,
+                                                                            tmp_path: Path
+                                                                            ) -> None:
+    data = _with_sensors(squares)
+    m = WorldModel(**SMALL, proprio_dim=4, proprio_head="latent")
+    z = torch.randn(3, SMALL["latent_dim"])
+    assert torch.equal(m.proprio_net(z), z[:, :4])  # no head: the coordinates themselves
+    assert not list(m.proprio_net.parameters())
+    torch.manual_seed(0)
+    train_world_model(m, data, {**TRAIN, "steps": 150, "proprio": 100.0}, tmp_path)
+    loaded = load_world_model(tmp_path / "world_model.pt")
+    assert loaded.config["proprio_head"] == "latent"
+    # after training, the encoder's first coordinate follows the square's x reading
+    frames = data.frames[:200]
+    with torch.no_grad():
+        loc = loaded.encode(frames.get(keys.PIXELS))[0]
+    x = frames.get(keys.STATE).get("xy")[:, 0]
+    assert torch.corrcoef(torch.stack([loc[:, 0], x]))[0, 1] > 0.5
+    assert "proprio_head" not in WorldModel(**SMALL, proprio_dim=4).config
+    with pytest.raises(ValueError, match="proprio_dim <= latent_dim"):
+        WorldModel(**SMALL, proprio_head="latent")
+    with pytest.raises(ValueError, match="unknown proprio_head 'conv'"):
+        WorldModel(**SMALL, proprio_dim=4, proprio_head="conv")
+
+
 @pytest.mark.parametrize("names, match", [(("cup_pos",), "privileged state"),
                                            (("ee_pos", "cup_grasped"), "privileged state")])
 def test_proprio_refuses_state_that_is_not_the_robots_own_sensors(squares, tmp_path: Path,

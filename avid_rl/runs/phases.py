@@ -55,6 +55,7 @@ def _resolved(cfg: DictConfig, sections: Sequence[str]) -> dict[str, Any]:
 # (proprio_keys matter only when proprio is on).
 OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "world_model.build.proprio_dim": ("world_model.build.proprio_dim", 0),
+    "world_model.build.proprio_head": ("world_model.build.proprio_head", "mlp"),
     "world_model.train.proprio": ("world_model.train.proprio", 0),
     "world_model.train.proprio_keys": ("world_model.train.proprio", 0),
     "algorithm.retrain.classifier_restart": ("algorithm.retrain.classifier_restart", False),

@@ -29,7 +29,9 @@ deviation, of the model's proprio head predicting the robot's own sensor reading
 (:data:`avid_rl.keys.PROPRIO`: tcp position and finger closure) from the sampled ``s_t``.
 Its gradient reaches the encoder, so the latent has to keep where the gripper is and how
 closed it is; the readings are targets only, so the encoder still reads pixels alone and
-encodes translated human frames, which have no such readings, the same way.
+encodes translated human frames, which have no such readings, the same way. With the
+model's ``proprio_head='latent'`` the readings are the first coordinates of ``s_t`` itself
+(no head), so the encoder has to read them from the pixels into one place each.
 
 All terms are reported per frame (divided by T) so numbers do not depend on ``seq_len``.
 """
@@ -50,6 +52,7 @@ from avid_rl.world_model.model import (
     PRIOR_LOC,
     PRIOR_SCALE,
     RECON,
+    LatentSlice,
     WorldModel,
     pixels_to_float,
 )
@@ -124,10 +127,13 @@ class WorldModelLoss(LossModule):
                                  "set world_model.build.proprio_dim to the readings' size")
             if proprio_mean is None or proprio_std is None:
                 raise ValueError("proprio > 0 needs the readings' mean and std")
-            if proprio_mean.shape != (model.proprio_net[-1].out_features,):
+            head_dim = (model.proprio_net.out_features if isinstance(model.proprio_net,
+                                                                    LatentSlice)
+                        else model.proprio_net[-1].out_features)
+            if proprio_mean.shape != (head_dim,):
                 raise ValueError(f"the proprio readings {self.proprio_keys} have "
                                  f"{proprio_mean.numel()} numbers but build.proprio_dim is "
-                                 f"{model.proprio_net[-1].out_features}")
+                                 f"{head_dim}")
             self.register_buffer("proprio_mean", proprio_mean.float())
             self.register_buffer("proprio_std", proprio_std.float().clamp_min(1e-6))
         if foreground_weight < 0:

@@ -187,6 +187,20 @@ class GaussianDynamics(nn.Module):
 ACTIVATIONS = {"relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
 
+PROPRIO_HEADS = ("mlp", "latent")
+
+
+class LatentSlice(nn.Module):
+    """The first ``k`` coordinates of the latent: the ``latent`` proprio head."""
+
+    def __init__(self, k: int) -> None:
+        super().__init__()
+        self.out_features = int(k)
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        return latent[..., :self.out_features]
+
+
 def _mlp(d_in: int, hidden: Sequence[int], d_out: int, activation: str = "relu") -> nn.Sequential:
     if activation not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
@@ -218,7 +232,8 @@ class WorldModel(nn.Module):
                  min_std: float = 1e-3, residual_dynamics: bool = True,
                  dynamics_activation: str = "relu", encoder: str = "conv",
                  keypoints: int = 32, coord_channels: bool = False,
-                 inverse_head: bool = False, proprio_dim: int = 0) -> None:
+                 inverse_head: bool = False, proprio_dim: int = 0,
+                 proprio_head: str = "mlp") -> None:
         super().__init__()
         if latent_dim < 1 or action_dim < 1:
             raise ValueError("latent_dim and action_dim must be >= 1, "
@@ -236,6 +251,15 @@ class WorldModel(nn.Module):
             raise ValueError(f"proprio_dim must be >= 0, got {proprio_dim}")
         if proprio_dim:  # absent at 0, so checkpoints from before the option still match
             self.config["proprio_dim"] = int(proprio_dim)
+        if proprio_head not in PROPRIO_HEADS:
+            raise ValueError(f"unknown proprio_head {proprio_head!r}; valid heads: "
+                             f"{', '.join(PROPRIO_HEADS)}")
+        if proprio_head == "latent":
+            if not 0 < proprio_dim <= latent_dim:
+                raise ValueError(f"proprio_head='latent' ties the first proprio_dim latent "
+                                 f"coordinates to the readings: needs 0 < proprio_dim <= "
+                                 f"latent_dim ({latent_dim}), got {proprio_dim}")
+            self.config["proprio_head"] = "latent"  # absent for mlp, as above
         self.latent_dim, self.action_dim, self.image_size = latent_dim, action_dim, image_size
         self.encoder_net = (
             ConvEncoder(latent_dim, image_size, channels, min_std, coord_channels)
@@ -248,8 +272,11 @@ class WorldModel(nn.Module):
                                  dynamics_activation) if inverse_head else None)
         # the robot's own sensor readings (keys.PROPRIO) from s_t: trained only through the
         # loss's ``proprio`` term, which asks the latent to keep the tcp and the grip
-        self.proprio_net = (_mlp(latent_dim, [128], proprio_dim, dynamics_activation)
-                            if proprio_dim else None)
+        # (``latent``: the readings are the first proprio_dim coordinates of s_t themselves,
+        # so the latent cannot spread them thin; the planner and classifiers see them)
+        self.proprio_net = (None if not proprio_dim
+                            else LatentSlice(proprio_dim) if proprio_head == "latent"
+                            else _mlp(latent_dim, [128], proprio_dim, dynamics_activation))
         self.dynamics_net = GaussianDynamics(latent_dim, action_dim, list(dynamics_hidden),
                                              min_std, residual_dynamics, dynamics_activation)
         self.encoder = TensorDictModule(self.encoder_net, in_keys=[keys.PIXELS],

@@ -12,6 +12,8 @@ build:
   inverse_head: false          # an a_t <- (s_t, s_{t+1}) head, for train.inverse_dynamics
   proprio_dim: 0               # a head s_t -> the robot's own sensor readings, for train.proprio
                                # (4 for the default proprio_keys: tcp xyz + finger closure)
+  proprio_head: mlp            # mlp (s_t -> readings) | latent (the readings are s_t's first
+                               # proprio_dim coordinates; measured: docs/diagnose.md)
   dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
   dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
   residual_dynamics: true      # mu(s, a) = s + f(s, a)
