@@ -419,6 +419,53 @@ def test_retraining_pool_source(tmp_path, source: str) -> None:
     tr.close()
 
 
+class FramesRecorder(CountingModel):
+    def fit(self, frames, steps: int) -> None:
+        super().fit(frames, steps)
+        self.frames = frames
+
+
+def test_retraining_gives_the_model_the_robots_own_readings_and_no_other_state(tmp_path
+                                                                              ) -> None:
+    """A world model with a proprio term retrains on D ∪ online frames: both carry the
+    robot's sensor readings, so they go along; the simulator's other state never does."""
+    from tensordict import TensorDict
+
+    world = make_toy()[0]
+    toy_obs = world._obs
+
+    def with_sensors():
+        pixels, state = toy_obs()
+        return pixels, {**state, "ee_pos": torch.zeros(3), "grip": torch.ones(1)}
+
+    world._obs = with_sensors
+    n = 20
+    initial = TensorDict({"pixels": torch.zeros(n, world.image_size, world.image_size, 3,
+                                                dtype=torch.uint8),
+                          "action": torch.zeros(n, world.action_dim),
+                          "episode": torch.zeros(n, dtype=torch.int64),
+                          "step": torch.arange(n),
+                          "state": TensorDict({"ee_pos": torch.zeros(n, 3),
+                                               "grip": torch.zeros(n, 1),
+                                               "cup_pos": torch.zeros(n, 3)}, [n])},
+                         batch_size=[n])
+    for data, has_sensors in ((initial, True), (initial.exclude("state"), False)):
+        model = FramesRecorder()
+        tr = StageWiseTrainer(world, model, FixedClassifiers(world.num_stages, 0.9),
+                              LineSearchPlanner(model), AnswerList([False] * 4),
+                              small_cfg(retrain={"model_steps": 1, "classifier_steps": 1}),
+                              tmp_path / f"run{has_sensors}", initial_data=data)
+        assert tr.run_attempt() == "failure"
+        frames = model.frames
+        assert frames.shape[0] > n
+        if has_sensors:
+            assert set(frames.get("state").keys()) == {"ee_pos", "grip"}  # no cup_pos
+            assert bool((frames.get(("state", "grip"))[n:] == 1).all())  # online readings
+        else:
+            assert "state" not in frames.keys()
+        tr.close()
+
+
 class RestartRecorder(FixedClassifiers):
     def fit(self, encode, negatives_pool: torch.Tensor, steps: int,
             restart: bool = False) -> None:
