@@ -28,8 +28,21 @@ TRUNCATED = "truncated"
 # Stored-dataset frame keys (flat frames [N]; see avid_rl.data.storage)
 EPISODE = "episode"  # int64 [N]: trajectory id (TorchRL SliceSampler traj_key)
 STEP = "step"  # int64 [N]: time step inside its episode
+# what a world model trains on: these frame keys, plus (STATE, name) for name in PROPRIO
+# where the frames carry them (see model_columns)
+MODEL_KEYS = (PIXELS, ACTION, EPISODE, STEP)
 INSTRUCTION = (
     "instruction"  # int64 [N]: stage i if this frame is stage i's instruction frame, else -1
 )
 # human frames recorded in the sim: the robot state that re-renders them (the oracle translator)
 PAIRED_STATE = "paired_state"
+
+
+def model_columns(*frames) -> list:
+    """The keys a world model (re)trains on in every one of ``frames`` (TensorDicts):
+    ``MODEL_KEYS``, plus the robot's own readings ``(STATE, name)`` for ``PROPRIO`` where
+    every non-empty one has them. The rest of the state never goes to a model."""
+    parts = [f for f in frames if f is not None and f.shape[0]]
+    sensors = [(STATE, name) for name in PROPRIO]
+    have = bool(parts) and all(k in f.keys(True) for f in parts for k in sensors)
+    return [*MODEL_KEYS, *(sensors if have else [])]

@@ -177,6 +177,23 @@ def test_latent_proprio_head_makes_the_readings_the_first_latent_coordinates(squ
         WorldModel(**SMALL, proprio_dim=4, proprio_head="conv")
 
 
+def test_online_fine_tuning_keeps_the_proprio_targets(squares, tmp_path: Path) -> None:
+    """Algorithm 1's retraining (LatentModel.fit on D ∪ online frames) keeps training the
+    proprio term on the robot's readings, and hands the model no other state."""
+    from avid_rl.runs.components import LatentModel
+
+    frames = _with_sensors(squares).frames.to_tensordict()
+    frames.get(keys.STATE).set("cup_pos", torch.zeros(frames.shape[0], 3))
+    m = WorldModel(**SMALL, proprio_dim=4, proprio_head="latent")
+    model = LatentModel(m, {**TRAIN, "proprio": 10.0, "proprio_keys": list(keys.PROPRIO),
+                            "seed": 0}, tmp_path)
+    before = m.encoder_net.head.weight.detach().clone()
+    model.fit(frames, 2)
+    assert not torch.equal(m.encoder_net.head.weight, before)
+    assert keys.model_columns(frames)[-2:] == [(keys.STATE, "ee_pos"), (keys.STATE, "grip")]
+    assert keys.model_columns(frames.exclude(keys.STATE)) == list(keys.MODEL_KEYS)
+
+
 @pytest.mark.parametrize("names, match", [(("cup_pos",), "privileged state"),
                                            (("ee_pos", "cup_grasped"), "privileged state")])
 def test_proprio_refuses_state_that_is_not_the_robots_own_sensors(squares, tmp_path: Path,

@@ -745,11 +745,7 @@ class StageWiseTrainer:
         pixels, actions, ids and, where every part has them, the robot's own sensor readings
         (``keys.PROPRIO``, the world model's proprio targets), never the rest of the state."""
         online = self.online_frames()
-        cols: list = [keys.PIXELS, keys.ACTION, keys.EPISODE, keys.STEP]
-        parts = [p for p in (self.initial_data, online) if p is not None and p.shape[0]]
-        sensors = [(keys.STATE, name) for name in keys.PROPRIO]
-        if parts and all(k in p.keys(True) for p in parts for k in sensors):
-            cols += sensors
+        cols = keys.model_columns(self.initial_data, online)
         if self.initial_data is None or self.initial_data.shape[0] == 0:
             return online.select(*cols) if online.shape[0] else online
         init = self.initial_data.select(*cols).to_tensordict()

@@ -155,7 +155,7 @@ class LatentModel(torch.nn.Module):
             "checkpoint_every": int(steps),
             "seed": int(self.train_cfg.get("seed", 0)) + self.fits,
         }
-        data = frames.select(keys.PIXELS, keys.ACTION, keys.EPISODE, keys.STEP)
+        data = frames.select(*keys.model_columns(frames))
         self.world_model.train()
         train_world_model(
             self.world_model, FrameDataset(data.to_tensordict()), cfg, self.out_dir / "retrain"
