@@ -52,7 +52,6 @@ from avid_rl.world_model.model import (
     PRIOR_LOC,
     PRIOR_SCALE,
     RECON,
-    LatentSlice,
     WorldModel,
     pixels_to_float,
 )
@@ -127,9 +126,7 @@ class WorldModelLoss(LossModule):
                                  "set world_model.build.proprio_dim to the readings' size")
             if proprio_mean is None or proprio_std is None:
                 raise ValueError("proprio > 0 needs the readings' mean and std")
-            head_dim = (model.proprio_net.out_features if isinstance(model.proprio_net,
-                                                                    LatentSlice)
-                        else model.proprio_net[-1].out_features)
+            head_dim = int(model.config["proprio_dim"])
             if proprio_mean.shape != (head_dim,):
                 raise ValueError(f"the proprio readings {self.proprio_keys} have "
                                  f"{proprio_mean.numel()} numbers but build.proprio_dim is "
