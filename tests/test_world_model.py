@@ -194,6 +194,21 @@ def test_online_fine_tuning_keeps_the_proprio_targets(squares, tmp_path: Path) -
     assert keys.model_columns(frames.exclude(keys.STATE)) == list(keys.MODEL_KEYS)
 
 
+def test_with_proprio_off_the_readings_change_no_weight(squares, tmp_path: Path) -> None:
+    """Retraining now carries the readings along; a model without the proprio term must
+    train exactly as before on them (so runs with it off are unchanged)."""
+    from avid_rl.runs.components import LatentModel
+
+    frames = _with_sensors(squares).frames.to_tensordict()
+    weights = []
+    for i, data in enumerate((frames, frames.exclude(keys.STATE))):
+        torch.manual_seed(0)
+        m = WorldModel(**SMALL)
+        LatentModel(m, {**TRAIN, "seed": 0}, tmp_path / str(i)).fit(data, 3)
+        weights.append(torch.cat([p.detach().flatten() for p in m.parameters()]))
+    assert torch.equal(*weights)
+
+
 @pytest.mark.parametrize("names, match", [(("cup_pos",), "privileged state"),
                                            (("ee_pos", "cup_grasped"), "privileged state")])
 def test_proprio_refuses_state_that_is_not_the_robots_own_sensors(squares, tmp_path: Path,
