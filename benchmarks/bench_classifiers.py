@@ -16,7 +16,11 @@ missing):
   at alpha against the simulator's predicates.
 
 It also draws C_i along the demos, aligned at each stage's onset (median and the
-10-90 % band). The predicates are the simulator's: a diagnostic, never AVID's reward.
+10-90 % band), and, at the goal itself, compares the demo frames up to 8 steps before the
+onset with those up to 8 after, both within 2 cm of the tcp at the onset (so the fingers,
+not the arm's position, differ): C_i's median on each, and how well a linear read-out of
+the latent tells them apart (leave-one-demo-out logistic regression, balanced accuracy).
+The predicates and the tcp are the simulator's: a diagnostic, never AVID's reward.
 
 Rerun (figures in docs/diagnose.md):
 
@@ -37,6 +41,65 @@ import avid_rl  # noqa: F401  (torch before dm_control)
 
 BEFORE, AFTER = 12, 8  # steps drawn around each onset
 EARLY = 4  # "early" = above alpha at least this many steps before the onset
+AT_GOAL_STEPS, AT_GOAL_RADIUS = 8, 0.02  # frames around the onset at the onset's tcp
+
+
+def at_goal_frames(labels: torch.Tensor, episodes: torch.Tensor, tcp: torch.Tensor
+                   ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Per demo with an onset: indices of the frames up to ``AT_GOAL_STEPS`` before it and
+    from it on, each within ``AT_GOAL_RADIUS`` m of the tcp at the onset."""
+    before, after = [], []
+    for ep in torch.unique(episodes).tolist():
+        idx = torch.nonzero(episodes == ep).flatten()
+        on = torch.nonzero(labels[idx]).flatten()
+        if not len(on):
+            continue
+        t = int(on[0])
+        near = (tcp[idx] - tcp[idx[t]]).norm(dim=-1) < AT_GOAL_RADIUS
+        b = [i for i in range(max(0, t - AT_GOAL_STEPS), t) if near[i]]
+        a = [i for i in range(t, min(len(idx), t + AT_GOAL_STEPS)) if near[i]]
+        if b and a:
+            before.append(idx[b])
+            after.append(idx[a])
+    return before, after
+
+
+def _logistic(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """L2-regularised logistic regression (weights, bias) by L-BFGS."""
+    w = torch.zeros(x.shape[1], requires_grad=True)
+    c = torch.zeros(1, requires_grad=True)
+    opt = torch.optim.LBFGS([w, c], max_iter=100)
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(
+            x @ w + c, y) + 1e-2 * w.pow(2).sum()
+        loss.backward()
+        return loss
+
+    with torch.enable_grad():
+        opt.step(closure)
+    return w.detach(), c.detach()
+
+
+def separability(latents: torch.Tensor, before: list[torch.Tensor],
+                 after: list[torch.Tensor]) -> float:
+    """Leave-one-demo-out balanced accuracy of a logistic read-out of ``latents``: before
+    (0) vs after (1) the onset."""
+    x = torch.cat([latents[torch.cat(before)], latents[torch.cat(after)]])
+    x = (x - x.mean(0)) / (x.std(0) + 1e-6)
+    y = torch.cat([torch.zeros(sum(map(len, before))), torch.ones(sum(map(len, after)))])
+    demo = torch.cat([torch.full((len(i),), k) for part in (before, after)
+                      for k, i in enumerate(part)])
+    hit: dict[int, list[bool]] = {0: [], 1: []}
+    for k in range(len(before)):
+        train, test = demo != k, demo == k
+        w, c = _logistic(x[train], y[train])
+        pred = (x[test] @ w + c > 0).float()
+        for cls in (0, 1):
+            m = y[test] == cls
+            hit[cls] += (pred[m] == cls).tolist()
+    return 0.5 * (sum(hit[0]) / len(hit[0]) + sum(hit[1]) / len(hit[1]))
 
 
 def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Tensor
@@ -95,13 +158,16 @@ def main() -> None:
         fig, axes = plt.subplots(1, len(stages), figsize=(4 * len(stages), 3.2), squeeze=False)
         print(f"{cfg.task.name}, alpha {alpha}, {' '.join(args.overrides) or 'quick defaults'}")
         print("| stage | C on its instruction images: median, > alpha | scripted demos: hit, "
-              "early | random frames: recall, false-positive rate |")
-        print("|---|---|---|---|")
+              "early | random frames: recall, false-positive rate | at the goal's tcp: C "
+              "before / after the onset, latent's balanced accuracy |")
+        print("|---|---|---|---|---|")
         for ax, s in zip(axes[0], stages, strict=True):
             own = clf.prob(encode(world_model, instructions[s]), s)
             c_demo, c_robot = clf.prob(z_demo, s), clf.prob(z_robot, s)
             hits, early, curves = onset_windows(c_demo, lab_demo[:, s],
                                                 demos.get(keys.EPISODE).flatten())
+            before, after = at_goal_frames(lab_demo[:, s], demos.get(keys.EPISODE).flatten(),
+                                           demos.get((keys.STATE, "ee_pos")))
             pos = lab_robot[:, s]
             row = {
                 "instruction_median": round(float(own.median()), 3),
@@ -113,12 +179,20 @@ def main() -> None:
                 if pos.any() else None,
                 "random_false_positive_rate": round(float((c_robot[~pos] > alpha).float()
                                                           .mean()), 4),
+                "at_goal_demos": len(before),
             }
+            if before:
+                row["at_goal_C_before"] = round(float(c_demo[torch.cat(before)].median()), 3)
+                row["at_goal_C_after"] = round(float(c_demo[torch.cat(after)].median()), 3)
+                row["at_goal_latent_accuracy"] = round(separability(z_demo, before, after), 3)
             out["stages"][s] = row
             recall = "-" if row["random_recall"] is None else f"{row['random_recall']:.2f}"
             print(f"| {s} | {row['instruction_median']:.2f}, {row['instruction_above_alpha']:.0%}"
                   f" | {row['hit']:.0%}, {row['early']:.0%} of {row['demos']} | {recall}, "
-                  f"{row['random_false_positive_rate']:.3f} |")
+                  f"{row['random_false_positive_rate']:.3f} | " + (
+                      f"{row['at_goal_C_before']:.2f} / {row['at_goal_C_after']:.2f}, "
+                      f"{row['at_goal_latent_accuracy']:.2f} ({len(before)} demos) |"
+                      if before else "- |"))
             if curves:
                 c = torch.stack(curves)
                 steps = torch.arange(-BEFORE, AFTER + 1)
