@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import torch
@@ -44,17 +45,22 @@ EARLY = 4  # "early" = above alpha at least this many steps before the onset
 AT_GOAL_STEPS, AT_GOAL_RADIUS = 8, 0.02  # frames around the onset at the onset's tcp
 
 
+def demo_onsets(labels: torch.Tensor, episodes: torch.Tensor
+                ) -> Iterator[tuple[torch.Tensor, int]]:
+    """Per episode with an onset: its frame indices and the onset's step within them."""
+    for ep in torch.unique(episodes).tolist():
+        idx = torch.nonzero(episodes == ep).flatten()
+        on = torch.nonzero(labels[idx]).flatten()
+        if len(on):
+            yield idx, int(on[0])
+
+
 def at_goal_frames(labels: torch.Tensor, episodes: torch.Tensor, tcp: torch.Tensor
                    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Per demo with an onset: indices of the frames up to ``AT_GOAL_STEPS`` before it and
     from it on, each within ``AT_GOAL_RADIUS`` m of the tcp at the onset."""
     before, after = [], []
-    for ep in torch.unique(episodes).tolist():
-        idx = torch.nonzero(episodes == ep).flatten()
-        on = torch.nonzero(labels[idx]).flatten()
-        if not len(on):
-            continue
-        t = int(on[0])
+    for idx, t in demo_onsets(labels, episodes):
         near = (tcp[idx] - tcp[idx[t]]).norm(dim=-1) < AT_GOAL_RADIUS
         b = [i for i in range(max(0, t - AT_GOAL_STEPS), t) if near[i]]
         a = [i for i in range(t, min(len(idx), t + AT_GOAL_STEPS)) if near[i]]
@@ -108,12 +114,7 @@ def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Te
     at least ``EARLY`` steps before it, and the scores from ``BEFORE`` steps before to
     ``AFTER`` after (NaN-padded)."""
     hits, early, curves = [], [], []
-    for ep in torch.unique(episodes).tolist():
-        idx = torch.nonzero(episodes == ep).flatten()
-        on = torch.nonzero(labels[idx]).flatten()
-        if not len(on):
-            continue
-        t = int(on[0])
+    for idx, t in demo_onsets(labels, episodes):
         s = scores[idx]
         hits.append(float(s[t:t + 4].max()))
         early.append(float(s[:t - EARLY + 1].max()) if t - EARLY + 1 > 0 else 0.0)
