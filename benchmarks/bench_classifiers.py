@@ -19,14 +19,20 @@ It also draws C_i along the demos, aligned at each stage's onset (median and the
 10-90 % band), and, at the goal itself, compares the demo frames up to 8 steps before the
 onset with those up to 8 after, both within 2 cm of the tcp at the onset (so the fingers,
 not the arm's position, differ): C_i's median on each, and how well a linear read-out of
-the latent tells them apart (leave-one-demo-out logistic regression, balanced accuracy).
-The predicates and the tcp are the simulator's: a diagnostic, never AVID's reward.
+the latent tells them apart (leave-one-demo-out logistic regression, balanced accuracy),
+and the planner's reward there (``log_prob``, median before / after): a reward that is
+higher before the onset than after it makes the planner hold the open fingers beside a
+handle rather than close them. The predicates and the tcp are the simulator's: a
+diagnostic, never AVID's reward.
 
 Rerun (figures in docs/diagnose.md):
 
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_classifiers.py -- translator=oracle
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_classifiers.py -- \
         translator=oracle classifier.train.hold_positives=3
+    # after Algorithm 1: the run's checkpoint, with the overrides the run was made with
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_classifiers.py \
+        --run outputs/runs/<task>/<preset>/<name>/seed0 -- <the run's overrides>
 """
 
 from __future__ import annotations
@@ -128,6 +134,10 @@ def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Te
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--png", default="outputs/bench/classifiers_on_demos.png")
+    parser.add_argument("--run", default=None,
+                        help="a main-job run folder: score the world model and classifiers "
+                             "of its Algorithm 1 checkpoint (after the online loop) instead "
+                             "of the cached phases' (before it)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
     args = parser.parse_args()
 
@@ -145,6 +155,15 @@ def main() -> None:
         preset = [] if any(o.startswith("preset=") for o in args.overrides) else ["preset=quick"]
         cfg = compose("config", overrides=[*preset, *args.overrides])
     summary, _, world_model, clf = trained_components(cfg)
+    if args.run:
+        from avid_rl.learning.stagewise import load_checkpoint
+        from avid_rl.runs.components import LatentModel, to_plain
+
+        train = Path(args.run) / "train"
+        checkpoint = load_checkpoint(train)  # names the folder when there is none
+        LatentModel(world_model, to_plain(cfg.world_model.train), train).load_state_dict(
+            checkpoint["model"])  # loads into world_model in place
+        clf.load_state_dict(checkpoint["classifiers"])
     alpha = float(cfg.algorithm.alpha)
     instructions = load_instructions(summary["instructions"])
     demos = load_dataset(summary["data"], "robot_demos").frames.to_tensordict()
@@ -160,8 +179,9 @@ def main() -> None:
         print(f"{cfg.task.name}, alpha {alpha}, {' '.join(args.overrides) or 'quick defaults'}")
         print("| stage | C on its instruction images: median, > alpha | scripted demos: hit, "
               "early | random frames: recall, false-positive rate | at the goal's tcp: C "
-              "before / after the onset, latent's balanced accuracy |")
-        print("|---|---|---|---|---|")
+              "before / after the onset, latent's balanced accuracy | there: the planner's reward "
+              "log C before / after |")
+        print("|---|---|---|---|---|---|")
         for ax, s in zip(axes[0], stages, strict=True):
             own = clf.prob(encode(world_model, instructions[s]), s)
             c_demo, c_robot = clf.prob(z_demo, s), clf.prob(z_robot, s)
@@ -186,14 +206,18 @@ def main() -> None:
                 row["at_goal_C_before"] = round(float(c_demo[torch.cat(before)].median()), 3)
                 row["at_goal_C_after"] = round(float(c_demo[torch.cat(after)].median()), 3)
                 row["at_goal_latent_accuracy"] = round(separability(z_demo, before, after), 3)
+                reward = clf.log_prob(z_demo, s)  # the planner's reward (its own heads)
+                row["at_goal_reward_before"] = round(float(reward[torch.cat(before)].median()), 3)
+                row["at_goal_reward_after"] = round(float(reward[torch.cat(after)].median()), 3)
             out["stages"][s] = row
             recall = "-" if row["random_recall"] is None else f"{row['random_recall']:.2f}"
             print(f"| {s} | {row['instruction_median']:.2f}, {row['instruction_above_alpha']:.0%}"
                   f" | {row['hit']:.0%}, {row['early']:.0%} of {row['demos']} | {recall}, "
                   f"{row['random_false_positive_rate']:.3f} | " + (
                       f"{row['at_goal_C_before']:.2f} / {row['at_goal_C_after']:.2f}, "
-                      f"{row['at_goal_latent_accuracy']:.2f} ({len(before)} demos) |"
-                      if before else "- |"))
+                      f"{row['at_goal_latent_accuracy']:.2f} ({len(before)} demos) | "
+                      f"{row['at_goal_reward_before']:.2f} / {row['at_goal_reward_after']:.2f} |"
+                      if before else "- | - |"))
             if curves:
                 c = torch.stack(curves)
                 steps = torch.arange(-BEFORE, AFTER + 1)

@@ -410,6 +410,48 @@ def test_success_heads_pass_alpha_where_soft_labels_pull_the_reward_below_it() -
     assert torch.allclose(again.prob(goal, 1), split.prob(goal, 1))
 
 
+def test_reward_both_adds_the_success_heads_say_at_the_goal() -> None:
+    """classifier.build.reward=both: the open fingers beside a handle are soft approach
+    positives, so the soft head alone scores them like the grasp; adding the success
+    head's log C makes the planner's reward prefer the grasp there and keeps its slope far
+    away. reward=success reads the success head alone; both need success heads."""
+    g = torch.Generator().manual_seed(0)
+    D = 2  # (distance to the handle, finger closure)
+    grasp, open_at, near, far = (torch.tensor(v) for v in
+                                 ([0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [3.0, 0.0]))
+
+    def around(x: torch.Tensor, n: int) -> torch.Tensor:
+        return x + 0.05 * torch.randn(n, D, generator=g)
+
+    def fitted(reward: str) -> StageClassifiers:
+        c = StageClassifiers(num_stages=1, latent_dim=D, hidden=[16], steps=1500, seed=0,
+                             success_heads=True, reward=reward)
+        c.add_positives(1, around(grasp, 10))
+        c.add_positives(1, torch.cat([around(open_at, 30), around(near, 20)]),
+                        torch.tensor([0.9] * 30 + [0.5] * 20))
+        # random robot frames: far away (either grip), and a few beside the handle
+        c.set_background(torch.cat([around(far, 200), around(torch.tensor([3.0, 1.0]), 50),
+                                    around(open_at, 10)]))
+        c.fit()
+        return c
+
+    both = fitted("both")
+    points = torch.stack([grasp, open_at, near, far])
+    with torch.no_grad():
+        soft = torch.nn.functional.logsigmoid(both.logits(points, 1))
+        success = torch.log(both.prob(points, 1))
+        reward = both.log_prob(points, 1)
+        assert torch.allclose(reward, soft + success, atol=1e-4)
+        assert reward[0] > reward[1] + 1.0, reward  # the grasp beats the open fingers
+        assert reward[1] > reward[3] and reward[2] > reward[3], reward  # still a slope
+        both.reward = "success"
+        assert torch.allclose(both.log_prob(points, 1), success, atol=1e-4)
+    with pytest.raises(ValueError, match="success_heads=true"):
+        StageClassifiers(num_stages=1, latent_dim=D, reward="both")
+    with pytest.raises(ValueError, match="reward must be one of"):
+        StageClassifiers(num_stages=1, latent_dim=D, success_heads=True, reward="max")
+
+
 def test_quadratic_head_scores_fall_off_away_from_the_goal() -> None:
     """head=quadratic: separates like the MLP, and log C only falls along any ray leaving
     the goal's centre (the planner cannot find a far-away region that scores high)."""

@@ -63,6 +63,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "translator.build.shadows": ("translator.build.shadows", False),
     "classifier.train.hold_positives": ("classifier.train.hold_positives", 0),
     "classifier.build.success_heads": ("classifier.build.success_heads", False),
+    "classifier.build.reward": ("classifier.build.reward", "soft"),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
 }
 

@@ -57,6 +57,10 @@ class QuadraticHead(nn.Module):
         return (self.bias - (d * d).sum(-1)).unsqueeze(-1)
 
 
+REWARDS = ("soft", "success", "both")
+"""What the planner's reward ``log_prob`` reads with success heads (see StageClassifiers)."""
+
+
 class StageClassifiers(nn.Module):
     """S+1 binary classifiers (small MLPs; ``hidden=()`` gives logistic heads;
     ``head="quadratic"`` gives :class:`QuadraticHead`) on latents.
@@ -73,13 +77,18 @@ class StageClassifiers(nn.Module):
                  other_positives_as_negatives: bool = True, head: str = "mlp",
                  metric_rank: int | None = None, hard_negatives: int = 1,
                  labelled_negative_share: float = 0.0, success_heads: bool = False,
-                 seed: int = 0) -> None:
+                 reward: str = "soft", seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
                              f"got {num_stages}, {latent_dim}")
         if head not in ("mlp", "quadratic"):
             raise ValueError(f"classifier head must be 'mlp' or 'quadratic', got {head!r}")
+        if reward not in REWARDS:
+            raise ValueError(f"classifier reward must be one of {REWARDS}, got {reward!r}")
+        if reward != "soft" and not success_heads:
+            raise ValueError(f"classifier reward={reward!r} reads the success heads: it needs "
+                             "success_heads=true")
         if int(hard_negatives) < 1:
             raise ValueError(f"hard_negatives must be >= 1 (1 = uniform negatives), got "
                              f"{hard_negatives!r}")
@@ -109,6 +118,11 @@ class StageClassifiers(nn.Module):
         # prob() (alpha tests, queries, evaluation stops); the first keeps every soft label
         # and gives log_prob() (the planner's reward). Soft approach labels give the reward
         # its slope but pull C below alpha at the goal itself (docs/diagnose.md).
+        # reward: which heads log_prob() (the planner's reward) reads: "soft" the first (the
+        # approach's slope), "success" the success heads, "both" the sum of their log C
+        # (log of the product: the slope far away, and the success head's say at the goal,
+        # where the soft head cannot tell the open fingers beside a handle from the grasp)
+        self.reward = reward
         self.success: nn.ModuleList | None = None
         if success_heads:
             with torch.random.fork_rng(devices=[]):
@@ -226,8 +240,14 @@ class StageClassifiers(nn.Module):
         return torch.sigmoid(self._logits(latent, stage, self.success or self.heads))
 
     def log_prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
-        """log C_stage(latent) (numerically stable), shape ``[...]``: the planner's reward."""
-        return F.logsigmoid(self.logits(latent, stage))
+        """log C_stage(latent) (numerically stable), shape ``[...]``: the planner's reward,
+        from the heads ``reward`` names."""
+        if self.reward == "soft" or self.success is None:
+            return F.logsigmoid(self.logits(latent, stage))
+        success = F.logsigmoid(self._logits(latent, stage, self.success))
+        if self.reward == "success":
+            return success
+        return F.logsigmoid(self.logits(latent, stage)) + success
 
     def fit(self, encode: Encoder | None = None, steps: int | None = None,
             negatives_pool: torch.Tensor | None = None,

@@ -24,6 +24,10 @@ build:
   # confirmed goal images) answers C > alpha (queries, stops); the soft-labelled head stays
   # the planner's reward. false = one head for both (the paper). docs/diagnose.md.
   success_heads: false
+  # With success heads, the planner's reward log C reads: soft (the soft-labelled head, as
+  # before), success (the success head) or both (the sum of the two log C). At a handle the
+  # soft head prefers the open fingers beside it to the grasp. docs/diagnose.md.
+  reward: soft
   seed: ${seed}
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
