@@ -22,7 +22,10 @@ not the arm's position, differ): C_i's median on each, and how well a linear rea
 the latent tells them apart (leave-one-demo-out logistic regression, balanced accuracy),
 and the planner's reward there (``log_prob``, median before / after): a reward that is
 higher before the onset than after it makes the planner hold the open fingers beside a
-handle rather than close them. The predicates and the tcp are the simulator's: a
+handle rather than close them. From those open-fingered frames it also imagines, with the
+world model and the planner's horizon, holding still while the fingers close against
+holding still while they open (the planner's score of each) and counts how often a fresh
+CEM plan closes them first. The predicates and the tcp are the simulator's: a
 diagnostic, never AVID's reward.
 
 Rerun (figures in docs/diagnose.md):
@@ -114,6 +117,36 @@ def separability(latents: torch.Tensor, before: list[torch.Tensor],
     return 0.5 * (sum(hit[0]) / len(hit[0]) + sum(hit[1]) / len(hit[1]))
 
 
+GRIP = 3  # the grip's index in the Sawyer's action (> 0 closes the fingers)
+
+
+def goal_choice(world_model: torch.nn.Module, planner: object, reward_fn: object,
+                starts: torch.Tensor, max_plans: int = 40) -> tuple[float, float]:
+    """At open-fingered frames beside a stage's goal: the planner's score of holding still
+    with the fingers closing minus holding still with them opening (median over
+    ``starts``, imagined by the world model and summed like the planner sums), and the
+    share of fresh CEM plans whose first grip action closes them."""
+    H, A = planner.horizon, planner.action_dim
+    hold = torch.zeros(2, H, A)
+    hold[0, :, GRIP], hold[1, :, GRIP] = 1.0, -1.0
+    z = starts.repeat_interleave(2, 0)
+    seq = hold.repeat(len(starts), 1, 1)
+    steps = []
+    for t in range(H):
+        z = world_model.transition(z, seq[:, t])
+        steps.append(z)
+    latents = torch.stack(steps, 1)  # [2N, H, D]
+    reward = reward_fn(latents)
+    score = reward[:, -1] if planner.reward_on == "last" else reward.sum(-1)
+    gap = (score[0::2] - score[1::2]).median()
+    planner.reward_fn = reward_fn
+    closes = []
+    for start in starts[:max_plans]:
+        planner.reset()
+        closes.append(bool(planner.plan(start[None])[0, 0, GRIP] > 0))
+    return float(gap), sum(closes) / len(closes)
+
+
 def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Tensor
                   ) -> tuple[list[float], list[float], list[torch.Tensor]]:
     """Per episode with an onset: the highest score over onset..onset+3, the highest score
@@ -149,6 +182,8 @@ def main() -> None:
 
     from avid_rl import config_dir, keys
     from avid_rl.diagnostics.ladder import stage_labels
+    from avid_rl.learning.stagewise import log_prob_reward
+    from avid_rl.runs.components import build_planner
     from avid_rl.runs.phases import encode, load_dataset, load_instructions, trained_components
 
     with initialize_config_dir(config_dir(), version_base="1.3"):
@@ -165,6 +200,7 @@ def main() -> None:
             checkpoint["model"])  # loads into world_model in place
         clf.load_state_dict(checkpoint["classifiers"])
     alpha = float(cfg.algorithm.alpha)
+    planner = build_planner(cfg, world_model).planner
     instructions = load_instructions(summary["instructions"])
     demos = load_dataset(summary["data"], "robot_demos").frames.to_tensordict()
     robot = load_dataset(summary["data"], "robot_random").frames.to_tensordict()
@@ -180,7 +216,7 @@ def main() -> None:
         print("| stage | C on its instruction images: median, > alpha | scripted demos: hit, "
               "early | random frames: recall, false-positive rate | at the goal's tcp: C "
               "before / after the onset, latent's balanced accuracy | there: the planner's reward "
-              "log C before / after |")
+              "log C before / after; close - open over the horizon; plans closing |")
         print("|---|---|---|---|---|---|")
         for ax, s in zip(axes[0], stages, strict=True):
             own = clf.prob(encode(world_model, instructions[s]), s)
@@ -209,6 +245,10 @@ def main() -> None:
                 reward = clf.log_prob(z_demo, s)  # the planner's reward (its own heads)
                 row["at_goal_reward_before"] = round(float(reward[torch.cat(before)].median()), 3)
                 row["at_goal_reward_after"] = round(float(reward[torch.cat(after)].median()), 3)
+                gap, closes = goal_choice(world_model, planner, log_prob_reward(clf, s),
+                                          z_demo[torch.cat(before)])
+                row["at_goal_close_minus_open"] = round(gap, 3)
+                row["at_goal_plans_closing"] = round(closes, 3)
             out["stages"][s] = row
             recall = "-" if row["random_recall"] is None else f"{row['random_recall']:.2f}"
             print(f"| {s} | {row['instruction_median']:.2f}, {row['instruction_above_alpha']:.0%}"
@@ -216,7 +256,9 @@ def main() -> None:
                   f"{row['random_false_positive_rate']:.3f} | " + (
                       f"{row['at_goal_C_before']:.2f} / {row['at_goal_C_after']:.2f}, "
                       f"{row['at_goal_latent_accuracy']:.2f} ({len(before)} demos) | "
-                      f"{row['at_goal_reward_before']:.2f} / {row['at_goal_reward_after']:.2f} |"
+                      f"{row['at_goal_reward_before']:.2f} / {row['at_goal_reward_after']:.2f}; "
+                      f"{row['at_goal_close_minus_open']:+.2f}; "
+                      f"{row['at_goal_plans_closing']:.0%} |"
                       if before else "- | - |"))
             if curves:
                 c = torch.stack(curves)

@@ -99,6 +99,11 @@ def test_run_trial_is_strict_and_cumulative() -> None:
     t = run_trial(world, model, clf, planner, cfg, seed=1, record=True)
     assert t.stages_passed == 1 and t.stage_ok == [True, False, False]
     assert len(t.frames) == t.steps + 1 and t.tries[0] == 1
+    # the per-step trace: one row per step, the stop test's score, the in-order stage
+    assert [r["step"] for r in t.trace] == list(range(1, t.steps + 1))
+    assert [r["reached"] for r in t.trace] == sorted(r["reached"] for r in t.trace)
+    assert t.trace[-1]["reached"] >= 1 and len(t.trace[-1]["predicates"]) == 3
+    assert all(0.0 <= r["score"] <= 1.0 for r in t.trace)  # stop_on_threshold scores each
     world2, model2, clf2, planner2 = make_toy()
     t2 = run_trial(world2, model2, clf2, planner2, cfg, seed=1)
     assert t2.stages_passed == 3 and t2.stage_ok == [True, True, True]
@@ -119,7 +124,9 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     rows = list(csv.DictReader((run / "eval" / "trials.csv").open()))
     assert [r["seed"] for r in rows] == ["500", "501", "502", "503"]
     assert rows[0]["stages_passed"] == "3" and rows[0]["stage3"] == "1"
-    assert {"video_0", "video_1", "feedback_png", "queries_csv"} <= set(res.files)
+    assert {"video_0", "video_1", "trace_0", "feedback_png", "queries_csv"} <= set(res.files)
+    trace = list(csv.DictReader((run / "eval" / "trial_00_trace.csv").open()))
+    assert trace[0]["step"] == "1" and trace[-1]["reached"] == "3"
     saved = json.loads((run / "eval" / "eval.json").read_text())
     assert saved["successes"] == [4, 4, 4] and saved["training"]["queries"] == summary["queries"]
     report = write_report(run, res, task="toy", config={"alpha": cfg.alpha})

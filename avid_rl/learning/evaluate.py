@@ -12,7 +12,8 @@ also ends the trial (no manual interventions at evaluation time).
 Outputs (in ``out_dir``): ``trials.csv`` (one row per trial, one layout for all methods),
 ``eval.json`` (rates, 95% Wilson intervals, counters), ``table.md`` (the paper's Table II
 layout), ``feedback.png`` (the Fig. 5 analogue from the training query log) and a few
-rollout videos.
+rollout videos, each with its per-step trace (``trial_XX_trace.csv``: goal, C_goal, stage
+reached, predicates).
 """
 
 from __future__ import annotations
@@ -113,6 +114,9 @@ class TrialResult:
     wall_s: float
     first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 never
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
+    # recorded trials: per step, the goal, C_goal on the frame planned from, the stage
+    # reached and the predicates after it (a diagnostic beside the video)
+    trace: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
 
 def reached_counts(trials: list[TrialResult], num_stages: int) -> list[int]:
@@ -147,7 +151,7 @@ class EvalResult:
                 "successes": self.successes, "rates": self.rates, "reached": self.reached,
                 "intervals": [list(iv) for iv in self.intervals], "wall_s": self.wall_s,
                 "training": self.training, "files": self.files,
-                "trials": [{k: v for k, v in asdict(t).items() if k != "frames"}
+                "trials": [{k: v for k, v in asdict(t).items() if k not in ("frames", "trace")}
                            for t in self.trials]}
 
 
@@ -226,6 +230,8 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
     pixels, state = env.reset(seed=seed)
     current = [torch.as_tensor(pixels), state]
     frames = [np.asarray(current[0])] if record else []
+    trace: list[dict[str, Any]] = []
+    score = [float("nan")]  # C_goal the stop test last read (the frame the step plans from)
     first = [-1] * S
     reached = advance_stage(0, state)
     first[:reached] = [0] * reached
@@ -239,18 +245,27 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
         pix, st = env.step(action.reshape(-1).to(torch.float32).clamp(-1.0, 1.0), goal=goal)
         current[0], current[1] = torch.as_tensor(pix), st
         steps += 1
-        if record:
-            frames.append(np.asarray(current[0]))
         now = advance_stage(reached, st)
         for i in range(reached, now):
             first[i] = steps
         reached = now
+        if record:
+            frames.append(np.asarray(current[0]))
+            predicates = st.get("predicates")
+            trace.append({"step": steps, "goal": goal, "score": score[0], "reached": reached,
+                          "predicates": "" if predicates is None else "".join(
+                              str(int(v)) for v in torch.as_tensor(predicates).reshape(-1))})
+            score[0] = float("nan")
         unrecoverable = bool(torch.as_tensor(st.get("unrecoverable", False)).any())
         return not unrecoverable
 
+    def scored(goal: int) -> float:
+        score[0] = float(policy.prob(current[0], current[1], goal))
+        return score[0]
+
     def mpc(goal: int, n: int) -> bool:
         policy.reset()
-        _, completed = mpc_segment(n, lambda: policy.prob(current[0], current[1], goal),
+        _, completed = mpc_segment(n, lambda: scored(goal),
                                    lambda: step(goal), cfg.alpha, cfg.stop_on_threshold,
                                    track_highest=False, stop_at=cfg.stop_at)
         return completed
@@ -282,7 +297,7 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
     return TrialResult(trial=trial, seed=seed, stages_passed=passed,
                        stage_ok=[i < passed for i in range(S)], tries=tries, steps=steps,
                        unrecoverable=unrecoverable, wall_s=time.monotonic() - t0,
-                       first_step=first, frames=frames)
+                       first_step=first, frames=frames, trace=trace)
 
 
 def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
@@ -342,6 +357,8 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
             path = out / f"trial_{t.trial:02d}.{ev.video_format}"
             write_video(t.frames, path, fps=ev.fps, scale=image_scale)
             result.files[f"video_{t.trial}"] = str(path)
+            result.files[f"trace_{t.trial}"] = str(write_trace_csv(
+                t.trace, out / f"trial_{t.trial:02d}_trace.csv"))
     if run_dir is not None and (Path(run_dir) / QUERY_LOG).is_file():
         records = read_query_log(Path(run_dir) / QUERY_LOG)
         attempts = _attempt_outcomes(Path(run_dir) / ATTEMPT_LOG)
@@ -397,6 +414,20 @@ def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> 
                 w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
                             *first, " ".join(map(str, t.tries)), t.steps,
                             int(t.unrecoverable), f"{t.wall_s:.3f}"])
+
+    return atomic_write(path, write)
+
+
+def write_trace_csv(trace: list[dict[str, Any]], path: Path) -> Path:
+    """A recorded trial's per-step trace (``TrialResult.trace``), written atomically."""
+    cols = ["step", "goal", "score", "reached", "predicates"]
+
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols)
+            w.writeheader()
+            for row in trace:
+                w.writerow({**row, "score": f"{row['score']:.4f}"})
 
     return atomic_write(path, write)
 
