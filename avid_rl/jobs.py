@@ -204,8 +204,13 @@ def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     algo = algorithm_cfg(cfg)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "train")
     env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)  # loaded in place below
+    out = Path(algo.eval.out) if algo.eval.out else run_dir / "eval"
     result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
-                                 build_planner(cfg, world_model), algo, run_dir / "eval")
+                                 build_planner(cfg, world_model), algo, out)
+    if algo.eval.out:  # a second look: the run's own evaluation and report stay
+        log.info("per-stage success %s; results: %s", [f"{r:.0%}" for r in result.rates],
+                 out / "eval.json")
+        return {"eval_json": str(out / "eval.json"), "success_rate": result.rates}
     report = write_report(run_dir, result, task=cfg.task.name, config=to_plain(cfg))
     write_results(cfg, run_dir, result, summary["data"], result.training)
     log.info("per-stage success %s; report: %s", [f"{r:.0%}" for r in result.rates], report)

@@ -39,6 +39,14 @@ def test_smoke_main_job_end_to_end(tmp_path: Path) -> None:
     stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "cache").rglob("done.json")}
     run_job(cfg)
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    # job=evaluate with algorithm.eval.out: a second look that leaves the run's own alone
+    own = {p: p.stat().st_mtime_ns for p in (run / "results.json", run / "report.md",
+                                             run / "eval" / "eval.json")}
+    again = run_job(smoke_cfg(tmp_path, "job=evaluate", "algorithm.eval.trials=3",
+                              f"algorithm.eval.out={tmp_path / 'second'}"))
+    assert json.loads((tmp_path / "second" / "eval.json").read_text())["n_trials"] == 3
+    assert len(again["success_rate"]) == 3
+    assert {p: p.stat().st_mtime_ns for p in own} == own
 
 
 def test_phase_keys_follow_their_inputs(tmp_path: Path) -> None:
@@ -80,6 +88,10 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     assert phase_key(oracle, tr) == phase_key(OmegaConf.create(no_shadows), tr)
     probe = smoke_cfg(tmp_path, "translator=oracle", "+task.sim.camera_fovy=20")
     assert phase_key(probe, tr) != phase_key(oracle, tr)
+    cl = PHASE_INPUTS["classifiers"]
+    no_reward = OmegaConf.to_container(base, resolve=False)
+    del no_reward["classifier"]["build"]["reward"]
+    assert phase_key(base, cl) == phase_key(OmegaConf.create(no_reward), cl)
 
 
 def test_unknown_job_is_named(tmp_path: Path) -> None:

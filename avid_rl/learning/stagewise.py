@@ -177,6 +177,9 @@ class EvalConfig:
     max_tries: int | None = None  # per stage; None = K
     video_format: str = "gif"
     fps: int = 10
+    # job=evaluate only: write there instead of <run>/eval, leaving the run's own
+    # evaluation, report and results.json as they are (None = <run>/eval)
+    out: str | None = None
 
 
 @dataclass

@@ -40,3 +40,5 @@ eval:
   max_tries: null          # forward tries per stage at evaluation (null = K)
   video_format: gif        # gif | mp4
   fps: 10
+  out: null                # job=evaluate only: its folder (null = <run>/eval, rewriting the
+                           # run's report and results.json; set: the run's stay as they are)
