@@ -106,6 +106,9 @@ def _classifier_train(cfg: DictConfig) -> None:
         raise ValueError(f"hold_positives={hold}: must be >= 0 (0 = off)")
     if not 0.0 < decay <= 1.0:
         raise ValueError(f"approach_decay={decay}: must be in (0, 1] (1 = hard positives)")
+    scale = float(OmegaConf.select(cfg, "classifier.train.approach_scale", default=1.0))
+    if not 0.0 < scale <= 1.0:
+        raise ValueError(f"approach_scale={scale}: must be in (0, 1] (1 = labels decay**k)")
 
 
 def _translator(cfg: DictConfig) -> Any:

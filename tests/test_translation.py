@@ -384,6 +384,11 @@ def test_approach_positives_are_the_frames_just_before_each_instruction_frame() 
     assert approach_targets(frames, window=0, decay=0.5) == {}
     with pytest.raises(ValueError, match="decay"):
         approach_targets(frames, window=2, decay=0.0)
+    # approach_scale: the same slope, a step below the goal's label 1
+    scaled = approach_targets(frames, window=2, decay=0.5, scale=0.5)
+    assert scaled[1].tolist() == [0.125, 0.25, 0.125, 0.25]
+    with pytest.raises(ValueError, match="scale"):
+        approach_targets(frames, window=2, decay=0.5, scale=1.5)
 
 
 def test_hold_positives_are_the_frames_after_each_mark_before_the_next_stage() -> None:

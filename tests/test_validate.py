@@ -31,6 +31,7 @@ def _cfg(tmp: Path, *overrides: str):
     (["classifier.build.hidden=[-4]"], "classifier.build"),
     (["algorithm.alpha=2"], "alpha"),
     (["classifier.train.approach_decay=0"], "approach_decay"),
+    (["classifier.train.approach_scale=0"], "approach_scale"),
     (["classifier.train.hold_positives=-1"], "hold_positives"),
     (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),

@@ -64,6 +64,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "classifier.train.hold_positives": ("classifier.train.hold_positives", 0),
     "classifier.build.success_heads": ("classifier.build.success_heads", False),
     "classifier.build.reward": ("classifier.build.reward", "soft"),
+    "classifier.train.approach_scale": ("classifier.train.approach_scale", 1.0),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
 }
 
@@ -327,7 +328,9 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
                 for stage, images in demo_negatives(demos, translator, int(margin)).items():
                     classifiers.add_negatives(stage, images)
             decay = float(OmegaConf.select(cfg, "classifier.train.approach_decay", default=1.0))
-            targets = approach_targets(demos, window, decay)
+            scale = float(OmegaConf.select(cfg, "classifier.train.approach_scale",
+                                           default=1.0))
+            targets = approach_targets(demos, window, decay, scale)
             for stage, images in approach_positives(demos, translator, window).items():
                 classifiers.add_positives(stage, images, targets[stage])
             for stage, images in hold_positives(demos, translator, hold).items():

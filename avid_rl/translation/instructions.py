@@ -225,14 +225,19 @@ def hold_positives(frames: TensorDictBase, translate: Callable, window: int
     return _translated_demo_frames(frames, translate, select)
 
 
-def approach_targets(frames: TensorDictBase, window: int, decay: float
+def approach_targets(frames: TensorDictBase, window: int, decay: float, scale: float = 1.0
                      ) -> dict[int, torch.Tensor]:
-    """``{i: float [m_i]}``: the soft label ``decay**k`` of each frame
+    """``{i: float [m_i]}``: the soft label ``scale * decay**k`` of each frame
     :func:`approach_positives` returns (same order), ``k`` the steps it lies before the
-    instruction frame. ``decay=1`` labels them all 1 (hard positives); below 1, log C_i of
-    a frame is taught ``k log(decay)``, a time-to-goal along the demo's approach."""
+    instruction frame (``k >= 1``). ``decay=1, scale=1`` labels them all 1 (hard
+    positives); below 1, log C_i of a frame is taught ``log(scale) + k log(decay)``, a
+    time-to-goal along the demo's approach. ``scale`` sets the step from the last
+    approach frame up to the goal (label 1) apart from the slope: the frame just before a
+    grasp (open fingers at the handle) is not done."""
     _check_frames(frames)
     if not 0.0 < decay <= 1.0:
         raise ValueError(f"decay must be in (0, 1], got {decay}")
-    return {s: torch.tensor(decay, dtype=torch.float32) ** before.float()
+    if not 0.0 < scale <= 1.0:
+        raise ValueError(f"scale must be in (0, 1], got {scale}")
+    return {s: scale * torch.tensor(decay, dtype=torch.float32) ** before.float()
             for s, (_, before) in _demo_picks(frames, _approach_select(window)).items()}

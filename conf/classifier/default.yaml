@@ -43,6 +43,10 @@ train:
   # Their soft labels: the frame k steps before the instruction frame is labelled decay**k,
   # so log C_i is taught a time-to-goal along the approach; 1.0 = hard positives.
   approach_decay: 1.0
+  # ... times this: the frame k steps before is labelled scale * decay**k, so the step up
+  # to the goal itself (label 1) is set apart from the slope (at a handle the open fingers
+  # just before the grasp are not done); 1.0 = decay**k alone. docs/diagnose.md.
+  approach_scale: 1.0
   # The translated demo frames up to this many steps after each instruction frame (before
   # the next stage's mark) as extra hard positives for C_i: the stage is done on them too,
   # and ten instruction frames alone leave C_i a narrow bump each; 0 = the paper.
