@@ -103,7 +103,9 @@ def test_run_trial_is_strict_and_cumulative() -> None:
     assert [r["step"] for r in t.trace] == list(range(1, t.steps + 1))
     assert [r["reached"] for r in t.trace] == sorted(r["reached"] for r in t.trace)
     assert t.trace[-1]["reached"] >= 1 and len(t.trace[-1]["predicates"]) == 3
-    assert all(0.0 <= r["score"] <= 1.0 for r in t.trace)  # stop_on_threshold scores each
+    scores = [r["score"] for r in t.trace if r["score"] == r["score"]]  # NaN: not read
+    assert len(scores) >= t.steps - 2 * sum(t.tries) and all(0 <= p <= 1 for p in scores)
+    assert t.trace[-1]["score"] > cfg.alpha  # the reading that ended the last attempt
     world2, model2, clf2, planner2 = make_toy()
     t2 = run_trial(world2, model2, clf2, planner2, cfg, seed=1)
     assert t2.stages_passed == 3 and t2.stage_ok == [True, True, True]

@@ -114,8 +114,8 @@ class TrialResult:
     wall_s: float
     first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 never
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
-    # recorded trials: per step, the goal, C_goal on the frame planned from, the stage
-    # reached and the predicates after it (a diagnostic beside the video)
+    # recorded trials: per step, the goal, C_goal on the frame it made (where the stop
+    # test read it, else NaN), the stage reached and the predicates (beside the video)
     trace: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
 
@@ -231,7 +231,6 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
     current = [torch.as_tensor(pixels), state]
     frames = [np.asarray(current[0])] if record else []
     trace: list[dict[str, Any]] = []
-    score = [float("nan")]  # C_goal the stop test last read (the frame the step plans from)
     first = [-1] * S
     reached = advance_stage(0, state)
     first[:reached] = [0] * reached
@@ -252,16 +251,20 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
         if record:
             frames.append(np.asarray(current[0]))
             predicates = st.get("predicates")
-            trace.append({"step": steps, "goal": goal, "score": score[0], "reached": reached,
+            trace.append({"step": steps, "goal": goal, "score": float("nan"),
+                          "reached": reached,
                           "predicates": "" if predicates is None else "".join(
                               str(int(v)) for v in torch.as_tensor(predicates).reshape(-1))})
-            score[0] = float("nan")
         unrecoverable = bool(torch.as_tensor(st.get("unrecoverable", False)).any())
         return not unrecoverable
 
     def scored(goal: int) -> float:
-        score[0] = float(policy.prob(current[0], current[1], goal))
-        return score[0]
+        """C_goal of the current frame; a recorded trial keeps it on the step that made
+        the frame (the stop tests' readings, the one that stopped an attempt included)."""
+        p = float(policy.prob(current[0], current[1], goal))
+        if trace and trace[-1]["goal"] == goal and math.isnan(trace[-1]["score"]):
+            trace[-1]["score"] = p
+        return p
 
     def mpc(goal: int, n: int) -> bool:
         policy.reset()
@@ -285,7 +288,7 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
             for used in range(1, max_tries + 1):
                 if not mpc(stage, cfg.attempt_steps):
                     break
-                prob = policy.prob(current[0], current[1], stage)
+                prob = scored(stage)
                 if prob > cfg.alpha or used == max_tries:
                     break
                 if not mpc(stage - 1, reset_steps):
