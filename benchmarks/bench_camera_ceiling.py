@@ -223,12 +223,10 @@ def load_run(run_dir: str, model, classifiers):
     import copy
     from pathlib import Path
 
-    from avid_rl.learning.stagewise import load_checkpoint
+    from avid_rl.learning.stagewise import load_trained
 
-    ck = load_checkpoint(Path(run_dir) / "train")
     model, classifiers = copy.deepcopy(model), copy.deepcopy(classifiers)
-    model.load_state_dict(ck["model"])
-    classifiers.load_state_dict(ck["classifiers"])
+    load_trained(Path(run_dir) / "train", model, classifiers)
     return model, classifiers
 
 

@@ -191,14 +191,12 @@ def main() -> None:
         cfg = compose("config", overrides=[*preset, *args.overrides])
     summary, _, world_model, clf = trained_components(cfg)
     if args.run:
-        from avid_rl.learning.stagewise import load_checkpoint
+        from avid_rl.learning.stagewise import load_trained
         from avid_rl.runs.components import LatentModel, to_plain
 
-        train = Path(args.run) / "train"
-        checkpoint = load_checkpoint(train)  # names the folder when there is none
-        LatentModel(world_model, to_plain(cfg.world_model.train), train).load_state_dict(
-            checkpoint["model"])  # loads into world_model in place
-        clf.load_state_dict(checkpoint["classifiers"])
+        train = Path(args.run) / "train"  # load_trained names it when it has no checkpoint
+        load_trained(train, LatentModel(world_model, to_plain(cfg.world_model.train), train),
+                     clf)  # into world_model and clf in place
     alpha = float(cfg.algorithm.alpha)
     planner = build_planner(cfg, world_model).planner
     instructions = load_instructions(summary["instructions"])

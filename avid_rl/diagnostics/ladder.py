@@ -287,15 +287,13 @@ def _rung_cfg(cfg: DictConfig, out: Path, translator: str | None) -> DictConfig:
 
 def _avid_explanation(cfg: DictConfig, run_dir: Path, result: EvalResult) -> dict[str, Any]:
     """Classifier P/R on held-out real robot frames, highest score per attempt, key presses."""
-    from avid_rl.learning.stagewise import load_checkpoint
+    from avid_rl.learning.stagewise import load_trained
     from avid_rl.runs.components import LatentModel, build_classifiers, to_plain
 
     data, world_model = _world_model(cfg)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "unused")
     classifiers = build_classifiers(cfg)
-    ck = load_checkpoint(run_dir / "train")
-    model.load_state_dict(ck["model"])
-    classifiers.load_state_dict(ck["classifiers"])
+    load_trained(run_dir / "train", model, classifiers)
     held = torch.cat([split_by_episode(f)[1] for f in _robot_frames(data)])
     latents = torch.cat([model.encode(p) for p in held.get(keys.PIXELS).split(256)])
     alpha = float(cfg.algorithm.alpha)

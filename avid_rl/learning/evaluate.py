@@ -43,7 +43,7 @@ from avid_rl.learning.stagewise import (
     Model,
     Planner,
     classifier_prob,
-    load_checkpoint,
+    load_trained,
     mpc_segment,
     observed_latent,
     plan_action,
@@ -378,9 +378,7 @@ def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
                         out_dir: str | os.PathLike | None = None, task: str = "task"
                         ) -> EvalResult:
     """Eval only: load the trainer checkpoint's model and classifiers, then :func:`evaluate`."""
-    ck = load_checkpoint(run_dir)
-    model.load_state_dict(ck["model"])
-    classifiers.load_state_dict(ck["classifiers"])
+    ck = load_trained(run_dir, model, classifiers)
     c = ck["counters"]
     oracle_counts = ck["oracle"]["counts"]
     training = {"passes": int(c["pass"]), "attempts": int(c["total_attempts"]),

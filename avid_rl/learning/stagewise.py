@@ -925,3 +925,13 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         raise FileNotFoundError(f"no trainer checkpoint at {str(path)!r}")
     return torch.load(path, weights_only=True)
+
+
+def load_trained(run_dir: str | os.PathLike, model: torch.nn.Module,
+                 classifiers: torch.nn.Module) -> dict[str, Any]:
+    """Load a trainer checkpoint's model and classifiers (the state after Algorithm 1's
+    online loop) into ``model`` and ``classifiers`` in place; returns the checkpoint."""
+    ck = load_checkpoint(run_dir)
+    model.load_state_dict(ck["model"])
+    classifiers.load_state_dict(ck["classifiers"])
+    return ck
