@@ -109,6 +109,10 @@ def _classifier_train(cfg: DictConfig) -> None:
     scale = float(OmegaConf.select(cfg, "classifier.train.approach_scale", default=1.0))
     if not 0.0 < scale <= 1.0:
         raise ValueError(f"approach_scale={scale}: must be in (0, 1] (1 = labels decay**k)")
+    delay = OmegaConf.select(cfg, "instructions.delay", default=0)
+    if not isinstance(delay, int) or isinstance(delay, bool) or delay < 0:
+        raise ValueError(f"instructions.delay={delay!r}: must be a whole number of steps >= 0 "
+                         "(0 = the first frame each stage is done)")
 
 
 def _translator(cfg: DictConfig) -> Any:

@@ -10,8 +10,8 @@ missing):
 - C_i on its own instruction images (median, share above alpha): a classifier that
   cannot pass alpha there never makes Algorithm 1 ask;
 - over the scripted robot demos: the share whose highest C_i over the onset and the 3
-  frames after passes alpha ("hit"), and the share whose C_i passes alpha 4 or more
-  frames *before* the onset ("early": a false stop on the way);
+  frames after (3 + ``instructions.delay``) passes alpha ("hit"), and the share whose
+  C_i passes alpha 4 or more frames *before* the onset ("early": a false stop on the way);
 - on the random robot frames (the negatives' own pool): recall and false-positive rate
   at alpha against the simulator's predicates.
 
@@ -147,15 +147,16 @@ def goal_choice(world_model: torch.nn.Module, planner: object, reward_fn: object
     return float(gap), sum(closes) / len(closes)
 
 
-def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Tensor
-                  ) -> tuple[list[float], list[float], list[torch.Tensor]]:
-    """Per episode with an onset: the highest score over onset..onset+3, the highest score
-    at least ``EARLY`` steps before it, and the scores from ``BEFORE`` steps before to
+def onset_windows(scores: torch.Tensor, labels: torch.Tensor, episodes: torch.Tensor,
+                  delay: int = 0) -> tuple[list[float], list[float], list[torch.Tensor]]:
+    """Per episode with an onset: the highest score over onset..onset+3 (+ ``delay``, the
+    steps ``instructions.delay`` moves the instruction frames past the onset), the highest
+    score at least ``EARLY`` steps before it, and the scores from ``BEFORE`` steps before to
     ``AFTER`` after (NaN-padded)."""
     hits, early, curves = [], [], []
     for idx, t in demo_onsets(labels, episodes):
         s = scores[idx]
-        hits.append(float(s[t:t + 4].max()))
+        hits.append(float(s[t:t + 4 + delay].max()))
         early.append(float(s[:t - EARLY + 1].max()) if t - EARLY + 1 > 0 else 0.0)
         curve = torch.full((BEFORE + AFTER + 1,), float("nan"))
         lo, hi = max(0, t - BEFORE), min(len(s), t + AFTER + 1)
@@ -198,6 +199,7 @@ def main() -> None:
         load_trained(train, LatentModel(world_model, to_plain(cfg.world_model.train), train),
                      clf)  # into world_model and clf in place
     alpha = float(cfg.algorithm.alpha)
+    delay = int(cfg.instructions.delay)
     planner = build_planner(cfg, world_model).planner
     instructions = load_instructions(summary["instructions"])
     demos = load_dataset(summary["data"], "robot_demos").frames.to_tensordict()
@@ -220,7 +222,7 @@ def main() -> None:
             own = clf.prob(encode(world_model, instructions[s]), s)
             c_demo, c_robot = clf.prob(z_demo, s), clf.prob(z_robot, s)
             hits, early, curves = onset_windows(c_demo, lab_demo[:, s],
-                                                demos.get(keys.EPISODE).flatten())
+                                                demos.get(keys.EPISODE).flatten(), delay)
             before, after = at_goal_frames(lab_demo[:, s], demos.get(keys.EPISODE).flatten(),
                                            demos.get((keys.STATE, "ee_pos")))
             pos = lab_robot[:, s]

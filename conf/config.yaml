@@ -112,6 +112,12 @@ data:
   # Use your own videos as the human demos: a dataset written by job=ingest.
   human_demos_path: null
 
+# Which frame of each human demo is a stage's instruction image (the paper's user-picked
+# time step t_i). Recorded demos mark the first frame a stage is done; `delay` moves each
+# mark that many steps later (never past the next stage's mark), to where a person would
+# say the stage is completed: "cup picked up" with the cup up, not 4 cm off the table.
+instructions: {delay: 0}
+
 # job=ingest: ingest.videos=<folder of mp4/gif/frame folders> ingest.stages=<yaml: name -> steps>
 ingest: {videos: null, stages: null, out: null}
 # job=fidelity: held-out human demos scored against their paired robot renders

@@ -308,6 +308,26 @@ def test_run_method_loads_collected_datasets(datasets, tmp_path: Path, monkeypat
     assert res["status"] == "ok" and (tmp_path / "run" / "trials.csv").is_file()
 
 
+def test_comparison_methods_read_the_instruction_frames_avid_reads(datasets, tmp_path: Path,
+                                                                   monkeypatch) -> None:
+    """``instructions.delay`` moves the marks of every method's human demos, not AVID's only."""
+    from avid_rl.methods import load_datasets
+    from avid_rl.runs import phases
+    from avid_rl.translation import delay_instructions
+
+    demos = datasets["human_demos"]
+    path = save_frames(tmp_path / "data" / "human_demos", demos.frames, {"name": "human_demos"})
+    summary = {"human_demos": {"path": str(path), "frames": len(demos)}}
+    monkeypatch.setattr(phases, "collect_phase", lambda cfg: (None, summary))
+    recorded = load_datasets(smoke_cfg("pixel_space"), ("human_demos",))[0]["human_demos"]
+    delayed = load_datasets(smoke_cfg("pixel_space", "instructions.delay=2"),
+                            ("human_demos",))[0]["human_demos"]
+    expected = delay_instructions(demos.frames.to_tensordict(), 2).get(keys.INSTRUCTION)
+    assert torch.equal(recorded.frames.get(keys.INSTRUCTION), demos.frames.get(keys.INSTRUCTION))
+    assert torch.equal(delayed.frames.get(keys.INSTRUCTION), expected)
+    assert not torch.equal(expected, demos.frames.get(keys.INSTRUCTION))
+
+
 def test_resolve_translator_identity_and_trained_cyclegan(datasets, tmp_path: Path) -> None:
     from avid_rl.methods import resolve_translator
 

@@ -92,6 +92,14 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     no_reward = OmegaConf.to_container(base, resolve=False)
     del no_reward["classifier"]["build"]["reward"]
     assert phase_key(base, cl) == phase_key(OmegaConf.create(no_reward), cl)
+    no_marks = OmegaConf.to_container(base, resolve=False)
+    del no_marks["instructions"]  # the section of the instruction marks, added later
+    for phase in ("instructions", "classifiers"):
+        assert phase_key(base, PHASE_INPUTS[phase]) == phase_key(OmegaConf.create(no_marks),
+                                                                 PHASE_INPUTS[phase])
+    delayed = smoke_cfg(tmp_path, "instructions.delay=2")
+    assert phase_key(delayed, cl) != phase_key(base, cl)
+    assert phase_key(delayed, wm) == phase_key(base, wm)  # the model never reads the marks
 
 
 def test_unknown_job_is_named(tmp_path: Path) -> None:

@@ -420,3 +420,27 @@ def test_oracle_translator_renders_from_the_robots_own_camera() -> None:
     assert oracle.env_kwargs["camera_fovy"] == 20 and oracle.env_kwargs["shadows"] is False
     robot = make_env(cfg, "robot")
     assert oracle._env().task.root_entity.framing == robot.composer_env.task.root_entity.framing
+
+
+def test_delayed_instruction_marks_move_later_but_never_past_the_next_stage() -> None:
+    from avid_rl.translation import IdentityTranslator, delay_instructions
+
+    frames = one_demo(10, {0: 0, 1: 3, 2: 6})
+    two_demos = torch.cat([frames, one_demo(10, {0: 0, 1: 3, 2: 6})])
+    two_demos.set(keys.EPISODE, torch.arange(2).repeat_interleave(10))
+
+    def marks(td: TensorDict) -> dict[int, list[int]]:
+        instr = td.get(keys.INSTRUCTION)
+        return {s: torch.nonzero(instr == s).flatten().tolist() for s in (0, 1, 2)}
+
+    # every mark after stage 0 moves 2 steps, in each demo
+    assert marks(delay_instructions(two_demos, 2)) == {0: [0, 10], 1: [5, 15], 2: [8, 18]}
+    # a mark stops on the frame before the next stage's (the stages keep their order), the
+    # last stage's on the demo's last frame
+    assert marks(delay_instructions(frames, 5)) == {0: [0], 1: [5], 2: [9]}
+    assert delay_instructions(frames, 0) is frames
+    assert marks(frames) == {0: [0], 1: [3], 2: [6]}  # the input is left as it was
+    images = instruction_images(delay_instructions(frames, 2), IdentityTranslator())
+    assert images[1][:, 0, 0, 0].tolist() == [5]  # one_demo's pixels hold the frame index
+    with pytest.raises(ValueError, match="delay"):
+        delay_instructions(frames, -1)

@@ -33,6 +33,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["classifier.train.approach_decay=0"], "approach_decay"),
     (["classifier.train.approach_scale=0"], "approach_scale"),
     (["classifier.train.hold_positives=-1"], "hold_positives"),
+    (["instructions.delay=-2"], "instructions.delay"),
+    (["instructions.delay=1.5"], "instructions.delay"),
     (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),

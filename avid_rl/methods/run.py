@@ -107,7 +107,15 @@ def load_datasets(cfg: DictConfig, names: tuple[str, ...] | None = None
     missing = [n for n in names if n not in summary]
     if missing:
         raise KeyError(f"collect phase produced {sorted(summary)}, not {missing}")
-    return {n: FrameDataset.load(summary[n]["path"]) for n in names}, summary
+    datasets = {n: FrameDataset.load(summary[n]["path"]) for n in names}
+    delay = int(OmegaConf.select(cfg, "instructions.delay", default=0) or 0)
+    if delay and "human_demos" in datasets:  # the same instruction frames as AVID's
+        from avid_rl.translation import delay_instructions
+
+        demos = datasets["human_demos"]
+        datasets["human_demos"] = FrameDataset(
+            delay_instructions(demos.frames.to_tensordict(), delay), demos.meta)
+    return datasets, summary
 
 
 def attach_shared_rl(runner: MethodRunner, cfg: DictConfig, data_summary: dict[str, Any]

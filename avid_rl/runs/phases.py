@@ -66,6 +66,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "classifier.build.reward": ("classifier.build.reward", "soft"),
     "classifier.train.approach_scale": ("classifier.train.approach_scale", 1.0),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
+    "instructions.delay": ("instructions.delay", 0),
 }
 
 
@@ -95,6 +96,10 @@ def _drop_off_options(resolved: dict[str, Any]) -> dict[str, Any]:
             and option_is_off(o, value_of)]
     for node, leaf in drop:  # decided first: a switch may itself be dropped
         node.pop(leaf)
+    for name in [k for k, v in resolved.items() if v in ({}, None) and any(
+            o.split(".")[0] == k for o in OPTIONS_OFF)]:  # a section of off options only,
+        # or one a config from before it existed lacks
+        resolved.pop(name)
     return resolved
 
 
@@ -115,8 +120,9 @@ PHASE_INPUTS: dict[str, tuple[str, ...]] = {
     "collect": ("seed", "task", "env", "data"),
 }
 PHASE_INPUTS["translator"] = (*PHASE_INPUTS["collect"], "translator")
+PHASE_INPUTS["instructions"] = (*PHASE_INPUTS["translator"], "instructions")
 PHASE_INPUTS["world_model"] = (*PHASE_INPUTS["collect"], "world_model")
-PHASE_INPUTS["classifiers"] = (*PHASE_INPUTS["translator"], "world_model", "classifier")
+PHASE_INPUTS["classifiers"] = (*PHASE_INPUTS["instructions"], "world_model", "classifier")
 
 
 class Phase:
@@ -202,6 +208,16 @@ def load_dataset(data: dict[str, Any], name: str) -> FrameDataset:
     return FrameDataset.load(data[name]["path"])
 
 
+def instruction_demos(cfg: DictConfig, data: dict[str, Any]) -> Any:
+    """The human demos with their instruction marks where ``cfg.instructions`` puts them
+    (``delay`` steps after each stage's first frame; 0: on it, as recorded)."""
+    from avid_rl.translation import delay_instructions
+
+    demos = load_dataset(data, "human_demos").frames.to_tensordict()
+    return delay_instructions(demos, int(OmegaConf.select(cfg, "instructions.delay",
+                                                          default=0)))
+
+
 def translator_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
     """Train the CycleGAN on human (demos + random) vs random robot images (cached)."""
     phase = Phase(cfg, "translator")
@@ -237,10 +253,10 @@ def instructions_phase(cfg: DictConfig, data: dict[str, Any], translator: Any) -
     """Translate the human demos and keep their stage frames (the instruction images)."""
     from avid_rl.translation import instruction_images, save_instruction_figure
 
-    phase = Phase(cfg, "instructions", PHASE_INPUTS["translator"])
+    phase = Phase(cfg, "instructions")
 
     def run(out: Path) -> dict[str, Any]:
-        demos = load_dataset(data, "human_demos").frames.to_tensordict()
+        demos = instruction_demos(cfg, data)
         images = instruction_images(demos, translator)
         torch.save({str(k): v for k, v in images.items()}, out / "instructions.pt")
         episodes = sorted(set(demos.get(keys.EPISODE).tolist()))[:3]
@@ -323,7 +339,7 @@ def classifiers_phase(cfg: DictConfig, data: dict[str, Any], instructions: dict[
                 hold_positives,
             )
 
-            demos = load_dataset(data, "human_demos").frames.to_tensordict()
+            demos = instruction_demos(cfg, data)
             if margin is not None:
                 for stage, images in demo_negatives(demos, translator, int(margin)).items():
                     classifiers.add_negatives(stage, images)

@@ -5,6 +5,7 @@ from avid_rl.translation.fidelity import fidelity_report, l1_error, psnr
 from avid_rl.translation.instructions import (
     approach_positives,
     approach_targets,
+    delay_instructions,
     demo_negatives,
     hold_positives,
     instruction_images,
@@ -35,6 +36,7 @@ __all__ = [
     "approach_positives",
     "approach_targets",
     "build_translator",
+    "delay_instructions",
     "fidelity_report",
     "demo_negatives",
     "hold_positives",

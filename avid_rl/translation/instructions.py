@@ -28,6 +28,34 @@ def _check_frames(frames: TensorDictBase) -> None:
         raise ValueError(f"frames must be flat [N], got batch size {tuple(frames.batch_size)}")
 
 
+def delay_instructions(frames: TensorDictBase, delay: int) -> TensorDictBase:
+    """``frames`` with every stage's instruction mark (i >= 1) moved ``delay`` steps later.
+
+    The paper's user picks the frame where a stage is *completed*; a scripted demo marks
+    the first frame its predicate holds, where "cup picked up" is a cup 4 cm off the
+    table and looks like the open fingers around it (docs/diagnose.md). A mark never moves
+    past the frame before the next stage's mark or the demo's last frame, so the marks
+    keep their order; stage 0 stays on the first frame. ``delay=0`` returns ``frames``.
+    """
+    _check_frames(frames)
+    if delay < 0:
+        raise ValueError(f"instruction delay must be >= 0 steps, got {delay}")
+    if delay == 0:
+        return frames
+    instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    moved = torch.full_like(instr, -1)
+    for ep in torch.unique(episode).tolist():
+        idx = torch.nonzero(episode == ep).flatten()  # the demo's frames, in time order
+        at = {int(instr[j]): k for k, j in enumerate(idx.tolist()) if instr[j] >= 0}
+        for stage, k in at.items():
+            if stage > 0:
+                k = min(k + delay, at.get(stage + 1, idx.numel()) - 1)
+            moved[idx[k]] = stage
+    out = frames.clone(False)
+    out.set(keys.INSTRUCTION, moved)
+    return out
+
+
 def instruction_images(frames: TensorDictBase, translate: Callable
                        ) -> dict[int, torch.Tensor]:
     """``{i: uint8 [n_i, H, W, 3]}`` for i = 0..S: each demo's translated stage-i frame.
