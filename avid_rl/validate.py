@@ -77,6 +77,7 @@ def validate_config(cfg: DictConfig) -> None:
     model = _check("world_model.build", lambda: build_world_model(cfg))
     _check("classifier.build", lambda: build_classifiers(cfg))
     _check("classifier.train", lambda: _classifier_train(cfg))
+    _check("instructions", lambda: _instructions(cfg))
     _check("planner", lambda: build_planner(cfg, model))
     _check("algorithm", lambda: algorithm_cfg(cfg))
     if OmegaConf.select(cfg, "oracle._target_", default="").endswith("KeyboardOracle"):
@@ -109,6 +110,9 @@ def _classifier_train(cfg: DictConfig) -> None:
     scale = float(OmegaConf.select(cfg, "classifier.train.approach_scale", default=1.0))
     if not 0.0 < scale <= 1.0:
         raise ValueError(f"approach_scale={scale}: must be in (0, 1] (1 = labels decay**k)")
+
+
+def _instructions(cfg: DictConfig) -> None:
     delay = OmegaConf.select(cfg, "instructions.delay", default=0)
     if not isinstance(delay, int) or isinstance(delay, bool) or delay < 0:
         raise ValueError(f"instructions.delay={delay!r}: must be a whole number of steps >= 0 "

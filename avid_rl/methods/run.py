@@ -108,13 +108,11 @@ def load_datasets(cfg: DictConfig, names: tuple[str, ...] | None = None
     if missing:
         raise KeyError(f"collect phase produced {sorted(summary)}, not {missing}")
     datasets = {n: FrameDataset.load(summary[n]["path"]) for n in names}
-    delay = int(OmegaConf.select(cfg, "instructions.delay", default=0) or 0)
-    if delay and "human_demos" in datasets:  # the same instruction frames as AVID's
-        from avid_rl.translation import delay_instructions
-
-        demos = datasets["human_demos"]
-        datasets["human_demos"] = FrameDataset(
-            delay_instructions(demos.frames.to_tensordict(), delay), demos.meta)
+    demos = datasets.get("human_demos")
+    if demos is not None:  # the same instruction frames as AVID's
+        marked = phases.with_instruction_marks(cfg, demos.frames)
+        if marked is not demos.frames:
+            datasets["human_demos"] = FrameDataset(marked.to_tensordict(), demos.meta)
     return datasets, summary
 
 

@@ -208,14 +208,19 @@ def load_dataset(data: dict[str, Any], name: str) -> FrameDataset:
     return FrameDataset.load(data[name]["path"])
 
 
-def instruction_demos(cfg: DictConfig, data: dict[str, Any]) -> Any:
-    """The human demos with their instruction marks where ``cfg.instructions`` puts them
-    (``delay`` steps after each stage's first frame; 0: on it, as recorded)."""
+def with_instruction_marks(cfg: DictConfig, demos: Any) -> Any:
+    """Human demo frames with their instruction marks where ``cfg.instructions`` puts them
+    (``delay`` steps after each stage's first frame; 0: on it, as recorded). AVID's phases
+    and the comparison methods both read the marks through this."""
     from avid_rl.translation import delay_instructions
 
-    demos = load_dataset(data, "human_demos").frames.to_tensordict()
     return delay_instructions(demos, int(OmegaConf.select(cfg, "instructions.delay",
                                                           default=0)))
+
+
+def instruction_demos(cfg: DictConfig, data: dict[str, Any]) -> Any:
+    """The collect phase's human demos, marked by :func:`with_instruction_marks`."""
+    return with_instruction_marks(cfg, load_dataset(data, "human_demos").frames.to_tensordict())
 
 
 def translator_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
