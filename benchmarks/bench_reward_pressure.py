@@ -55,10 +55,12 @@ def run_start(env, model, wm, planner, reward, clf, goal: int, steps: int, seed:
     px, st = env.reset(seed=seed)
     planner.reset()
     rows, frames = [], [np.asarray(px)]
+    repeat = int(getattr(planner.planner, "action_repeat", 1))
+    z = model.encode(torch.as_tensor(px)[None])
     for t in range(steps):
-        z = model.encode(torch.as_tensor(px)[None])
         action = planner.plan(z, reward).reshape(-1).clamp(-1, 1)
-        plan = planner.planner.last_plan[0]
+        # the plan as the model steps it: each of its actions held action_repeat steps
+        plan = planner.planner.last_plan[0].repeat_interleave(repeat, 0)
         with torch.no_grad():
             latent, imagined = z.reshape(1, -1), []
             for k in range(plan.shape[0]):
@@ -68,8 +70,8 @@ def run_start(env, model, wm, planner, reward, clf, goal: int, steps: int, seed:
         px, st = env.step(action)
         frames.append(np.asarray(px))
         with torch.no_grad():
-            z_next = model.encode(torch.as_tensor(px)[None])
-            log_c, success = float(reward(z_next)), float(clf.prob(z_next, goal))
+            z = model.encode(torch.as_tensor(px)[None])  # also the next step's start
+            log_c, success = float(reward(z)), float(clf.prob(z, goal))
         row = {"t": t + 1, "imagined": imagined_log_c.tolist(), "log_c": log_c,
                "success_prob": success, "grip": float(st["grip"][0]),
                "goal_reached": bool(st["predicates"][goal - 1])}
