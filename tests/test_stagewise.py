@@ -28,7 +28,13 @@ from avid_rl.learning.stagewise import (
     load_checkpoint,
     mpc_segment,
 )
-from avid_rl.testing.toy import KernelClassifiers, LineSearchPlanner, PointModel, make_toy
+from avid_rl.testing.toy import (
+    KernelClassifiers,
+    LineSearchPlanner,
+    PointModel,
+    make_toy,
+    point_latent,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -522,3 +528,65 @@ def test_hindsight_positives_label_the_approach_to_a_confirmed_goal(tmp_path) ->
         tr.close()
     with pytest.raises(ValueError, match="hindsight"):
         small_cfg(hindsight_decay=0.0)
+
+
+class ForwardPlanner:
+    """Ignores the reward: always full speed ahead (the frames differ; the test scripts C)."""
+
+    def __init__(self, action_dim: int) -> None:
+        self.action_dim = action_dim
+
+    def reset(self) -> None:
+        pass
+
+    def plan(self, latent, reward_fn) -> torch.Tensor:
+        return torch.ones(self.action_dim)
+
+
+class ScriptedScores(FixedClassifiers):
+    """C_goal of the frames the trainer scores, in order, from a list; records what it saw
+    and what it was given as positives / negatives (as latents of the toy encoder)."""
+
+    def __init__(self, num_stages: int, scores: list[float]) -> None:
+        super().__init__(num_stages, 0.0)
+        self.scores, self.seen, self.labelled = list(scores), [], []
+
+    def prob(self, latent: torch.Tensor, stage: int) -> torch.Tensor:
+        self.seen.append(float(latent.reshape(-1)[0]))
+        return torch.tensor([self.scores.pop(0) if self.scores else 0.0])
+
+    def add_positives(self, stage: int, images: torch.Tensor) -> None:
+        self.labelled.append(("pos", stage, float(point_latent(images).reshape(-1)[0])))
+
+    def add_negatives(self, stage: int, images: torch.Tensor) -> None:
+        self.labelled.append(("neg", stage, float(point_latent(images).reshape(-1)[0])))
+
+
+@pytest.mark.parametrize("answer", [True, False])
+def test_query_peak_asks_about_the_attempts_best_frame_when_alpha_was_never_passed(
+        tmp_path, answer: bool) -> None:
+    """algorithm.query_peak_above: an attempt that stays under alpha shows the person its
+    highest-C frame (if above the bar) and labels exactly that frame by the answer; the
+    robot does not advance; the paper's setting (None) asks nothing."""
+    world = make_toy()[0]
+    # 4 planned-from frames and the last one; the peak (0.6) is the second frame
+    scores = [0.2, 0.6, 0.3, 0.1, 0.2]
+    for bar, asked in ((None, False), (0.65, False), (0.4, True)):
+        clf = ScriptedScores(world.num_stages, scores)
+        oracle = AnswerList([answer])
+        tr = StageWiseTrainer(world, PointModel(), clf, ForwardPlanner(world.action_dim), oracle,
+                              small_cfg(query_peak_above=bar, K=9), tmp_path / f"run{bar}{answer}")
+        assert tr.run_attempt() == "none"
+        assert tr.stage == 1
+        if asked:
+            assert oracle.asked[0][:2] == (1, "peak") and len(oracle.asked) == 1
+            kind = "pos" if answer else "neg"
+            assert len(set(clf.seen[:5])) == 5  # five different frames were scored
+            assert clf.labelled == [(kind, 1, pytest.approx(clf.seen[1], abs=1e-6))]
+            store = tr.goal_images if answer else tr.negative_images
+            assert len(store[1]) == 1
+        else:
+            assert oracle.asked == [] and clf.labelled == []
+        tr.close()
+    with pytest.raises(ValueError, match="query_peak_above"):
+        small_cfg(query_peak_above=0.9)  # alpha 0.8: above it the attempt asks anyway

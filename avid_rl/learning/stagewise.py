@@ -208,6 +208,12 @@ class AlgorithmConfig:
     # not undo (0 = the paper; needs classifiers whose add_positives takes ``targets``)
     hindsight_positives: int = 0
     hindsight_decay: float = 0.7
+    # After an attempt whose C_goal never passed alpha, show the person the attempt's frame
+    # with the highest C_goal (a replayed image) when that C is above this; the answer
+    # labels that frame a goal image or a negative. A strict C_goal that stays under alpha
+    # near the goal otherwise never asks, so it never gets the robot's own goal images
+    # (None = never: the paper; docs/diagnose.md, "Asking at the attempt's peak")
+    query_peak_above: float | None = None
     seed: int = 0
     progress: bool = True
     retrain: RetrainConfig = field(default_factory=RetrainConfig)
@@ -238,6 +244,9 @@ class AlgorithmConfig:
         if self.hindsight_positives < 0 or not 0.0 < self.hindsight_decay <= 1.0:
             raise ValueError(f"need hindsight_positives >= 0 and hindsight_decay in (0, 1], "
                              f"got {self.hindsight_positives}, {self.hindsight_decay}")
+        if self.query_peak_above is not None and not 0.0 <= self.query_peak_above < self.alpha:
+            raise ValueError(f"query_peak_above must be in [0, alpha={self.alpha}) or null, got "
+                             f"{self.query_peak_above}: above alpha the attempt asks anyway")
         if self.retrain.pool_source not in ("all", "pretraining"):
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
@@ -404,6 +413,7 @@ class StageWiseTrainer:
             raise ValueError(f"retrain.classifier_restart needs classifiers whose fit() takes "
                              f"restart=; {type(classifiers).__name__} does not")
         self.np_rng = np.random.default_rng(cfg.seed)
+        self._peak: tuple[float, torch.Tensor, dict[str, Any]] | None = None  # this attempt's
         self._chunks: list[TensorDict] = []
         self._pending: list[TensorDict] = []
         self._t0 = time.monotonic()
@@ -507,10 +517,12 @@ class StageWiseTrainer:
         reverse, pass_index = self.reverse, c["pass"]
         c["total_attempts"] += 1
         prob = highest = float("nan")
+        self._peak = None
         try:
-            highest = self._mpc(goal, cfg.attempt_steps)
+            highest = self._mpc(goal, cfg.attempt_steps, track_peak=True)
             c["attempts"] += 1
             prob = self._prob_current(goal)
+            self._note_peak(prob)
             highest = max(highest, prob)
             if prob > cfg.alpha:
                 success = self._query(goal, attempt_index, prob, "attempt")
@@ -530,6 +542,7 @@ class StageWiseTrainer:
                 c["attempts"] = 0
             else:
                 outcome = "none"
+                self._query_peak(goal, attempt_index)
                 self._mpc(reset_goal, self._reset_steps())
         except _Intervention:
             outcome = "intervention"
@@ -595,11 +608,18 @@ class StageWiseTrainer:
             return float(torch.as_tensor(reward).reshape(-1)[0].exp())
         return classifier_prob(self.classifiers, self._latent_current(), stage)
 
-    def _mpc(self, goal: int, steps: int) -> float:
+    def _mpc(self, goal: int, steps: int, track_peak: bool = False) -> float:
         """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded.
 
-        Returns the highest C_goal seen on the frames it planned from (a diagnostic)."""
+        Returns the highest C_goal seen on the frames it planned from (a diagnostic);
+        ``track_peak`` keeps that frame too (``query_peak_above``)."""
         self.planner.reset()
+
+        def prob() -> float:
+            p = self._prob_current(goal)
+            if track_peak:
+                self._note_peak(p)
+            return p
 
         def act() -> bool:
             action = plan_action(self.planner, self.classifiers, self._latent_current(), goal,
@@ -607,9 +627,39 @@ class StageWiseTrainer:
             self._env_step(action, goal)  # an unrecoverable state raises _Intervention
             return True
 
-        highest, _ = mpc_segment(steps, lambda: self._prob_current(goal), act, self.cfg.alpha,
+        highest, _ = mpc_segment(steps, prob, act, self.cfg.alpha,
                                  self.cfg.stop_on_threshold, stop_at=self.cfg.stop_at)
         return highest
+
+    def _note_peak(self, prob: float) -> None:
+        """Keep the current frame if it is the attempt's highest C_goal so far."""
+        if self.cfg.query_peak_above is None:
+            return
+        if self._peak is None or prob > self._peak[0]:
+            pixels, state = self._current
+            self._peak = (prob, pixels.clone(), dict(state))
+
+    def _query_peak(self, goal: int, attempt_index: int) -> None:
+        """Show the person the attempt's highest-C_goal frame (``query_peak_above``) and
+        label it by the answer; the robot is elsewhere by now, so it does not advance."""
+        if self.cfg.query_peak_above is None or self._peak is None:
+            return
+        prob, pixels, state = self._peak
+        self._peak = None
+        if prob <= self.cfg.query_peak_above:
+            return
+        frame = _frame_td(pixels, state)
+        success = self.oracle.query(frame, goal, attempt_index, prob, kind="peak",
+                                    reverse=self.reverse,
+                                    extra={"pass": self.counters["pass"],
+                                           "clean": bool(self.counters["pass_clean"]),
+                                           "images": self.counters["images"]})
+        if success:
+            self.goal_images.setdefault(goal, []).append(pixels)
+            self.classifiers.add_positives(goal, pixels[None])
+        else:
+            self.negative_images.setdefault(goal, []).append(pixels)
+            self.classifiers.add_negatives(goal, pixels[None])
 
     def _explore(self, goal: int, attempt_index: int) -> None:
         """EXPLORE: random moves from the end state, querying the oracle several times."""

@@ -17,6 +17,8 @@ reset_after_failure: true  # after a "no", reset with C_{stage-1} (paper §IV-B 
 reverse: true              # after the last stage, run the algorithm in reverse to stage 0
 hindsight_positives: 0     # after a "yes", the robot's k-th frame before it becomes a soft
 hindsight_decay: 0.7       # positive decay**k for that stage (0 = the paper), diagnose.md
+query_peak_above: null     # after an attempt that never passed alpha, ask about its highest-C
+                           # frame when C > this (a replayed image; null = never, the paper)
 reliable_passes: 2         # stop after this many consecutive clean forward passes
 seed: ${seed}
 progress: true
