@@ -15,6 +15,8 @@ the stage's goal images and moves on; failure labels the frame a negative, runs 
 schedule) and, as the text says, switches to the reset behaviour; either way ``attempts``
 goes back to 0 (line 16 as written). Below the threshold the planner resets with C_{goal∓1}.
 After K consecutive misses the model and classifiers are retrained and attempts restart.
+With ``query_peak_above`` an attempt that never passed α also asks about its highest-C_goal
+frame (an option, off by default: the paper asks only above α).
 The trainer checkpoints after every attempt; a killed run resumes from there exactly.
 """
 
