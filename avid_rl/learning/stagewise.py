@@ -650,18 +650,8 @@ class StageWiseTrainer:
         self._peak = None
         if prob <= self.cfg.query_peak_above:
             return
-        frame = _frame_td(pixels, state)
-        success = self.oracle.query(frame, goal, attempt_index, prob, kind="peak",
-                                    reverse=self.reverse,
-                                    extra={"pass": self.counters["pass"],
-                                           "clean": bool(self.counters["pass_clean"]),
-                                           "images": self.counters["images"]})
-        if success:
-            self.goal_images.setdefault(goal, []).append(pixels)
-            self.classifiers.add_positives(goal, pixels[None])
-        else:
-            self.negative_images.setdefault(goal, []).append(pixels)
-            self.classifiers.add_negatives(goal, pixels[None])
+        success = self._query(goal, attempt_index, prob, "peak", frame=(pixels, state))
+        self._label(goal, pixels, success)
 
     def _explore(self, goal: int, attempt_index: int) -> None:
         """EXPLORE: random moves from the end state, querying the oracle several times."""
@@ -678,8 +668,10 @@ class StageWiseTrainer:
                 elif self.cfg.explore_negatives:
                     self._label_current(goal, positive=False)
 
-    def _query(self, goal: int, attempt_index: int, prob: float, kind: str) -> bool:
-        frame = _frame_td(*self._current)
+    def _query(self, goal: int, attempt_index: int, prob: float, kind: str,
+               frame: Observation | None = None) -> bool:
+        """Ask the oracle about ``frame`` (pixels, state; default the current one)."""
+        frame = _frame_td(*(frame or self._current))
         return self.oracle.query(frame, goal, attempt_index, prob, kind=kind,
                                  reverse=self.reverse,
                                  extra={"pass": self.counters["pass"],
@@ -687,15 +679,17 @@ class StageWiseTrainer:
                                         "images": self.counters["images"]})
 
     def _label_current(self, stage: int, positive: bool) -> None:
-        pixels = self._current[0]
+        self._label(stage, self._current[0], positive)
+        self._current_label = int(positive)
+
+    def _label(self, stage: int, pixels: torch.Tensor, positive: bool) -> None:
+        """A goal image (``positive``) or a labelled negative of C_stage."""
         if positive:
             self.goal_images.setdefault(stage, []).append(pixels.clone())
             self.classifiers.add_positives(stage, pixels[None])
-            self._current_label = 1
         else:
             self.negative_images.setdefault(stage, []).append(pixels.clone())
             self.classifiers.add_negatives(stage, pixels[None])
-            self._current_label = 0
 
     def _hindsight_positives(self, stage: int) -> None:
         """The frames that led to a confirmed success, as soft positives (see
