@@ -331,6 +331,29 @@ def test_arm_low_starts_the_open_gripper_beside_the_cup(task):
         assert not env.task.unrecoverable(env.physics)
 
 
+def test_grip_beside_cup_starts_the_closed_fingers_next_to_the_standing_cup():
+    """``grip_beside_cup`` (opt-in for random data) starts the fingers closed on nothing
+    beside the standing cup, about its grasp height: the near miss C_1 must learn is
+    not done. Nothing is held and no stage is done at the start."""
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT, CUP_RADIUS
+    from avid_rl.sim.tasks.coffee import BESIDE_CUP_GAP, BESIDE_CUP_Z
+
+    assert "grip_beside_cup" in settings_for("coffee")
+    assert "grip_beside_cup" not in settings_for("coffee", opt_in=False)
+    env = make_composer_env("coffee", "robot", setting="grip_beside_cup", random_state=3)
+    for _ in range(5):
+        env.reset()
+        task, physics = env.task, env.physics
+        ee, cup = task.embodiment.ee_pos(physics), task.cup.bottom_pos(physics)
+        gap = np.linalg.norm(ee[:2] - cup[:2]) - CUP_RADIUS
+        assert BESIDE_CUP_GAP[0] - 0.005 <= gap <= BESIDE_CUP_GAP[1] + 0.005, (ee, cup)
+        assert (BESIDE_CUP_Z[0] - 0.01 <= ee[2] - cup[2] - CUP_GRASP_HEIGHT
+                <= BESIDE_CUP_Z[1] + 0.01), (ee, cup)
+        assert task.embodiment.grip(physics) > 0.9  # closed on nothing
+        assert not task.embodiment.holding_cup(physics) and task.stage == 0
+        assert task.cup.axis_up(physics) > 0.99
+
+
 def test_gripper_around_cup_starts_the_open_fingers_at_the_grasp():
     """``gripper_around_cup`` (opt-in for random data) starts the open fingers around the
     standing cup at its grasp height, so smooth random actions record real grasps (the

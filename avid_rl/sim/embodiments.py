@@ -43,7 +43,10 @@ class Embodiment:
     def install(self, arena) -> None:
         raise NotImplementedError
 
-    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False) -> None:
+    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False,
+                   fingers_closed: bool = False) -> None:
+        """Place the end effector; ``holding_cup`` starts the cup in the closed grip,
+        ``fingers_closed`` (without it) starts the grip closed on nothing."""
         raise NotImplementedError
 
     def before_step(self, physics, action: np.ndarray) -> None:
@@ -88,7 +91,8 @@ class RobotEmbodiment(Embodiment):
             self._pad_ids = (physics.model.ptr, ids)
         return self._pad_ids[1]
 
-    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False) -> None:
+    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False,
+                   fingers_closed: bool = False) -> None:
         ee_start = np.clip(ee_start, self.low, self.high)
         self.arm.place_tcp(physics, ee_start)
         self._action = np.zeros(4)
@@ -97,6 +101,10 @@ class RobotEmbodiment(Embodiment):
             offset = np.array(grasp.pos, dtype=np.float64)
             self.cup.set_cup_pose(physics, ee_start - offset)
             self.arm.set_fingers(physics, CUP_RADIUS + 0.002)
+            self.arm.set_grip(physics, True)
+            self._action[3] = 1.0
+        elif fingers_closed:
+            self.arm.set_fingers(physics, 0.0)
             self.arm.set_grip(physics, True)
             self._action[3] = 1.0
         else:
@@ -159,7 +167,8 @@ class HumanEmbodiment(Embodiment):
     def install(self, arena) -> None:
         arena.attach(self.arm)
 
-    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False) -> None:
+    def initialize(self, physics, ee_start, random_state, holding_cup: bool = False,
+                   fingers_closed: bool = False) -> None:
         self.arm.randomize_look(physics, random_state, self.skin_range)
         self._ee = np.clip(np.asarray(ee_start, dtype=np.float64), self.low, self.high)
         self._action = np.zeros(4)
@@ -171,6 +180,9 @@ class HumanEmbodiment(Embodiment):
             self._closure = 1.0
             self._action[3] = 1.0
             self._attach_cup(physics)
+        elif fingers_closed:
+            self._closure = 1.0
+            self._action[3] = 1.0
         self.arm.set_pose(physics, self._ee, self._closure)
 
     def _attach_cup(self, physics) -> None:

@@ -135,10 +135,12 @@ class AvidTask(composer.Task):
         self.stage = 0
         self._place_props(physics, random_state)
         ee, holding = self._initial_state(physics, random_state)
-        self.embodiment.initialize(physics, ee, random_state, holding_cup=holding)
+        closed = holding or self._fingers_closed_at_start()
+        self.embodiment.initialize(physics, ee, random_state, holding_cup=holding,
+                                   fingers_closed=closed)
         physics.forward()
         # let the cup settle and the fingers close before the first frame
-        self.embodiment.before_step(physics, np.array([0, 0, 0, 1.0 if holding else -1.0]))
+        self.embodiment.before_step(physics, np.array([0, 0, 0, 1.0 if closed else -1.0]))
         for i in range(20):
             self.embodiment.before_substep(physics, 0.0, last=i == 19)
             physics.step()
@@ -206,6 +208,11 @@ class AvidTask(composer.Task):
 
     def _initial_state(self, physics, random_state) -> tuple[np.ndarray, bool]:
         raise NotImplementedError
+
+    def _fingers_closed_at_start(self) -> bool:
+        """Whether a setting starts the fingers closed on nothing (holding starts them on
+        the cup)."""
+        return False
 
     @staticmethod
     def _random_ee(random_state) -> np.ndarray:

@@ -13,6 +13,8 @@ ARM_LOW_XY = 0.06  # m: how far from the cup's axis (per axis) ``arm_low`` start
 ARM_LOW_Z = (0.04, 0.14)  # m: ... and how high
 AROUND_CUP_XY = 0.008  # m: ``gripper_around_cup``'s tcp offset from the cup's axis (per axis)
 AROUND_CUP_Z = (-0.012, 0.012)  # m: ... and from the grasp height
+BESIDE_CUP_GAP = (0.025, 0.06)  # m: ``grip_beside_cup``'s tcp distance from the cup's side
+BESIDE_CUP_Z = (-0.01, 0.03)  # m: ... and its height from the grasp height
 
 
 class CoffeeTask(AvidTask):
@@ -20,8 +22,8 @@ class CoffeeTask(AvidTask):
 
     NAME = "coffee"
     SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
-                "gripper_around_cup")
-    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup")
+                "gripper_around_cup", "grip_beside_cup")
+    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -58,7 +60,7 @@ class CoffeeTask(AvidTask):
     def _initial_state(self, physics, random_state) -> tuple[np.ndarray, bool]:
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
-        if self.setting in ("default", "arm_low", "gripper_around_cup"):
+        if self.setting in ("default", "arm_low", "gripper_around_cup", "grip_beside_cup"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
@@ -66,6 +68,8 @@ class CoffeeTask(AvidTask):
                 ee = self._arm_low_start(np.asarray(xy), random_state)
             elif self.setting == "gripper_around_cup":
                 ee = self._around_cup_start(np.asarray(xy), random_state)
+            elif self.setting == "grip_beside_cup":
+                ee = self._beside_cup_start(np.asarray(xy), random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
@@ -100,6 +104,20 @@ class CoffeeTask(AvidTask):
         records: the default settings' 261 random episodes hold no 0 -> 1 stage change."""
         xy = cup_xy + random_state.uniform(-AROUND_CUP_XY, AROUND_CUP_XY, 2)
         return np.array([*xy, CUP_GRASP_HEIGHT + random_state.uniform(*AROUND_CUP_Z)])
+
+    @staticmethod
+    def _beside_cup_start(cup_xy: np.ndarray, random_state) -> np.ndarray:
+        """``grip_beside_cup``: the person leaves the closed fingers beside the standing cup
+        (BESIDE_CUP_GAP from its side, about its grasp height), so random segments hold
+        the near miss, closed on nothing next to the cup, which random motion records in
+        17 of 8,091 frames (``docs/diagnose.md``) and a planner on C_1 finds first."""
+        angle = random_state.uniform(0.0, 2.0 * np.pi)
+        dist = CUP_RADIUS + random_state.uniform(*BESIDE_CUP_GAP)
+        xy = cup_xy + dist * np.array([np.cos(angle), np.sin(angle)])
+        return np.array([*xy, CUP_GRASP_HEIGHT + random_state.uniform(*BESIDE_CUP_Z)])
+
+    def _fingers_closed_at_start(self) -> bool:
+        return self.setting == "grip_beside_cup"
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
