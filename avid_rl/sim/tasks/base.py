@@ -135,9 +135,10 @@ class AvidTask(composer.Task):
         self.stage = 0
         self._place_props(physics, random_state)
         ee, holding = self._initial_state(physics, random_state)
-        closed = holding or self._fingers_closed_at_start()
+        on_nothing = self._fingers_closed_at_start()
         self.embodiment.initialize(physics, ee, random_state, holding_cup=holding,
-                                   fingers_closed=closed)
+                                   fingers_closed=on_nothing)
+        closed = holding or on_nothing
         physics.forward()
         # let the cup settle and the fingers close before the first frame
         self.embodiment.before_step(physics, np.array([0, 0, 0, 1.0 if closed else -1.0]))
