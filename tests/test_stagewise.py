@@ -119,6 +119,18 @@ def test_an_attempt_stops_on_the_first_frame_above_alpha_or_past_the_peak(
         AlgorithmConfig(stop_at="top")
 
 
+@pytest.mark.parametrize("stop_at, steps_taken, highest_seen",
+                         [("first", 1, 0.85), ("peak", 2, 0.85), ("twice", 4, 0.95)])
+def test_twice_stops_on_two_frames_in_a_row_above_alpha_not_on_a_spike(
+        stop_at: str, steps_taken: int, highest_seen: float) -> None:
+    scores = iter([0.1, 0.85, 0.5, 0.9, 0.95, 0.9, 0.99, 0.99])  # one frame's spike at 0.85
+    acted = []
+    highest, completed = mpc_segment(8, lambda: next(scores), lambda: acted.append(1) or True,
+                                     alpha=0.8, stop_at=stop_at)
+    assert completed and len(acted) == steps_taken and highest == highest_seen
+    assert AlgorithmConfig(stop_at="twice").stop_at == "twice"
+
+
 def test_stand_ins_satisfy_protocols() -> None:
     world, model, clf, planner = make_toy()
     assert isinstance(world, Env) and isinstance(model, Model)

@@ -193,8 +193,9 @@ class AlgorithmConfig:
     attempt_steps: int = 30  # MPC steps per attempt (forward)
     reset_steps: int | None = None  # MPC steps per reset; None = attempt_steps
     stop_on_threshold: bool = True  # end an attempt as soon as C_goal > alpha
-    # where it ends then: "first" frame above alpha, or "peak": keep going while C_goal
-    # rises and stop on the first frame where it falls (the frame after the peak)
+    # where it ends then: "first" frame above alpha; "peak": keep going while C_goal
+    # rises and stop on the first frame where it falls (the frame after the peak);
+    # "twice": on the second frame in a row above alpha
     stop_at: str = "first"
     explore_steps: int = 10
     explore_queries: int = 3
@@ -302,7 +303,7 @@ def plan_action(planner: Planner, classifiers: Classifiers, latent: torch.Tensor
 DERIVED_KEYS = (keys.LATENT, keys.REWARD)
 
 
-STOP_AT = ("first", "peak")
+STOP_AT = ("first", "peak", "twice")
 
 
 def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], alpha: float,
@@ -311,9 +312,10 @@ def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], 
     """The MPC segment that Algorithm 1 and the evaluation both run: up to ``steps`` env
     steps towards one goal. Before each step ``prob()`` scores the current frame with C_goal;
     once it is above ``alpha`` (with ``stop_on_threshold``) the segment stops early: on that
-    frame (``stop_at="first"``), or, with ``"peak"``, on the first later frame whose C_goal
+    frame (``stop_at="first"``); with ``"peak"``, on the first later frame whose C_goal
     is lower than the frame before (so the robot does not stop on the rim of the region C
-    calls done). ``act()`` plans, executes one action and returns False when the segment
+    calls done); with ``"twice"``, on the second frame in a row above ``alpha`` (one
+    frame's spike, a gripper passing in front of the goal, does not end the segment). ``act()`` plans, executes one action and returns False when the segment
     must end (an unrecoverable state at evaluation). Returns (the highest C_goal seen on the
     frames it planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
     ``track_highest`` the frames are not scored at all (evaluation needs no diagnostic)."""
@@ -325,9 +327,13 @@ def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], 
             p = float(prob())
             highest = max(highest, p)
             if stop_on_threshold:
-                armed = armed or p > alpha
-                if armed and (stop_at == "first" or (previous is not None and p < previous)):
-                    return highest, True
+                if stop_at == "twice":
+                    if p > alpha and previous is not None and previous > alpha:
+                        return highest, True
+                else:
+                    armed = armed or p > alpha
+                    if armed and (stop_at == "first" or (previous is not None and p < previous)):
+                        return highest, True
             previous = p
         if not act():
             return highest, False
