@@ -315,8 +315,9 @@ def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], 
     frame (``stop_at="first"``); with ``"peak"``, on the first later frame whose C_goal
     is lower than the frame before (so the robot does not stop on the rim of the region C
     calls done); with ``"twice"``, on the second frame in a row above ``alpha`` (one
-    frame's spike, a gripper passing in front of the goal, does not end the segment). ``act()`` plans, executes one action and returns False when the segment
-    must end (an unrecoverable state at evaluation). Returns (the highest C_goal seen on the
+    frame's spike, a gripper passing in front of the goal, does not end the segment).
+    ``act()`` plans, executes one action and returns False when the segment must end (an
+    unrecoverable state at evaluation). Returns (the highest C_goal seen on the
     frames it planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
     ``track_highest`` the frames are not scored at all (evaluation needs no diagnostic)."""
     if stop_at not in STOP_AT:

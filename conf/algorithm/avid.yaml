@@ -6,7 +6,8 @@ attempt_steps: 30          # MPC steps per forward attempt
 reset_steps: null          # MPC steps per reset (null = attempt_steps)
 stop_on_threshold: true    # end an attempt as soon as C_stage > alpha
 stop_at: first             # ... on that frame, or `peak`: on the first later frame where C
-                           # falls (measured: docs/diagnose.md, "Where the evaluation stops")
+                           # falls (measured: docs/diagnose.md, "Where the evaluation stops"),
+                           # or `twice`: on the second frame in a row above alpha
 explore_steps: 10          # EXPLORE: random moves after a "no"
 explore_queries: 3         # ... and this many oracle queries spread over them
 explore_scale: 0.5         # random action magnitude
