@@ -25,6 +25,7 @@ from avid_rl.loggers import make_logger
 from avid_rl.runs.components import (
     LatentModel,
     algorithm_cfg,
+    build_eval_planner,
     build_planner,
     robot_env,
     to_plain,
@@ -132,7 +133,9 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
                           ) as trainer:
         training = trainer.run()
     eval_env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)
-    result = evaluate(eval_env, model, classifiers, planner, algo, run_dir / "eval",
+    eval_planner = (build_eval_planner(cfg, world_model) if algo.eval.planner_overrides()
+                    else planner)
+    result = evaluate(eval_env, model, classifiers, eval_planner, algo, run_dir / "eval",
                       training=training, run_dir=run_dir / "train")
     held = wm["held_out"]
     extra = {"instruction images": instr["figure"], "translator": cfg.translator.name,
@@ -206,7 +209,7 @@ def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)  # loaded in place below
     out = Path(algo.eval.out) if algo.eval.out else run_dir / "eval"
     result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
-                                 build_planner(cfg, world_model), algo, out)
+                                 build_eval_planner(cfg, world_model), algo, out)
     if algo.eval.out:  # a second look: the run's own evaluation and report stay
         log.info("per-stage success %s; results: %s", [f"{r:.0%}" for r in result.rates],
                  out / "eval.json")

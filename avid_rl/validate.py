@@ -65,6 +65,7 @@ def validate_config(cfg: DictConfig) -> None:
     from avid_rl.runs.components import (
         algorithm_cfg,
         build_classifiers,
+        build_eval_planner,
         build_planner,
         build_world_model,
     )
@@ -80,6 +81,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check("instructions", lambda: _instructions(cfg))
     _check("planner", lambda: build_planner(cfg, model))
     _check("algorithm", lambda: algorithm_cfg(cfg))
+    _check("algorithm.eval.planner", lambda: build_eval_planner(cfg, model))
     if OmegaConf.select(cfg, "oracle._target_", default="").endswith("KeyboardOracle"):
         check_terminal()
     elif not OmegaConf.select(cfg, "oracle._target_", default="").endswith(

@@ -14,6 +14,7 @@ from avid_rl.methods import build_runner
 from avid_rl.runs.components import (
     algorithm_cfg,
     build_classifiers,
+    build_eval_planner,
     build_planner,
     build_world_model,
 )
@@ -54,6 +55,19 @@ def test_every_sized_component_builds(preset: str) -> None:
     classifiers = build_classifiers(cfg)
     assert classifiers.latent_dim == model.latent_dim
     assert build_planner(cfg, model).planner.horizon == cfg.search.horizon
+
+
+def test_evaluation_planner_takes_its_own_settings_and_leaves_trainings_alone(
+        tiny_model: torch.nn.Module) -> None:
+    sizes = ("search.num_candidates=16", "search.num_elites=2")
+    cfg = _cfg("smoke", *sizes, "algorithm.eval.planner.action_repeat=2",
+               "algorithm.eval.planner.horizon=3")
+    trained, evaluated = build_planner(cfg, tiny_model), build_eval_planner(cfg, tiny_model)
+    assert (trained.planner.action_repeat, trained.planner.horizon) == (1, cfg.search.horizon)
+    assert (evaluated.planner.action_repeat, evaluated.planner.horizon) == (2, 3)
+    assert evaluated.planner.num_candidates == trained.planner.num_candidates == 16
+    plain = build_eval_planner(_cfg("smoke", *sizes), tiny_model)  # nulls: as in training
+    assert (plain.planner.action_repeat, plain.planner.horizon) == (1, cfg.search.horizon)
 
 
 @pytest.mark.parametrize("preset", PRESETS)

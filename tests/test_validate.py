@@ -44,6 +44,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["+task.sim.camera_target=[0,0]"], "camera_target"),
     (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
     (["job=teleport"], "teleport"),
+    (["algorithm.eval.planner.action_repeat=0"], "algorithm.eval.planner"),
+    (["++algorithm.eval.planner.horizn=3"], "horizn"),
 ])
 def test_bad_values_fail_before_any_work_whatever_the_job(tmp_path: Path, overrides: list[str],
                                                           match: str) -> None:

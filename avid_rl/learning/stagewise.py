@@ -182,6 +182,13 @@ class EvalConfig:
     # job=evaluate only: write there instead of <run>/eval, leaving the run's own
     # evaluation, report and results.json as they are (None = <run>/eval)
     out: str | None = None
+    # planner settings at evaluation over ``cfg.planner`` (None values: as in training);
+    # a look-ahead that the run's training does not share (docs/diagnose.md)
+    planner: dict[str, Any] = field(default_factory=dict)
+
+    def planner_overrides(self) -> dict[str, Any]:
+        """The evaluation planner's settings that differ from the training planner's."""
+        return {k: v for k, v in dict(self.planner or {}).items() if v is not None}
 
 
 @dataclass

@@ -214,13 +214,30 @@ def build_classifiers(cfg: DictConfig) -> torch.nn.Module:
     return instantiate(cfg.classifier.build)
 
 
-def build_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentPlanner:
-    """``cfg.planner`` is partial: the model comes now, the reward at every call."""
+def build_planner(cfg: DictConfig, world_model: torch.nn.Module,
+                  overrides: dict[str, Any] | None = None) -> LatentPlanner:
+    """``cfg.planner`` is partial: the model comes now, the reward at every call.
+
+    ``overrides`` (e.g. ``algorithm.eval.planner``'s set values) replace settings of
+    ``cfg.planner``; a key it does not have is an error that names it."""
 
     def no_reward(latent: torch.Tensor) -> torch.Tensor:
         return torch.zeros(latent.shape[:-1])
 
-    return LatentPlanner(instantiate(cfg.planner)(model=world_model, reward_fn=no_reward))
+    planner_cfg = cfg.planner
+    if overrides:
+        unknown = sorted(set(overrides) - set(planner_cfg) - {"_target_"})
+        if unknown:
+            raise ValueError(f"planner settings {unknown} are not settings of planner="
+                             f"{OmegaConf.select(cfg, 'planner._target_')} (it has: "
+                             f"{sorted(k for k in planner_cfg if not k.startswith('_'))})")
+        planner_cfg = OmegaConf.merge(planner_cfg, overrides)
+    return LatentPlanner(instantiate(planner_cfg)(model=world_model, reward_fn=no_reward))
+
+
+def build_eval_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentPlanner:
+    """The planner of AVID's evaluation: ``cfg.planner`` with ``algorithm.eval.planner``."""
+    return build_planner(cfg, world_model, algorithm_cfg(cfg).eval.planner_overrides())
 
 
 def algorithm_cfg(cfg: DictConfig) -> Any:

@@ -45,3 +45,8 @@ eval:
   fps: 10
   out: null                # job=evaluate only: its folder (null = <run>/eval, rewriting the
                            # run's report and results.json; set: the run's stay as they are)
+  planner:                 # the planner at evaluation (the run's own and job=evaluate):
+    action_repeat: null    # null = as in training (planner.*); any other planner setting
+    horizon: null          # with ++algorithm.eval.planner.<key>=<value>. Cup retrieval,
+    num_candidates: null   # trained at 1, evaluated at action_repeat 2: stage 1 46 -> 67 of
+    iterations: null       # 300 (docs/diagnose.md, "a longer look-ahead")
