@@ -48,5 +48,5 @@ eval:
   planner:                 # the planner at evaluation (the run's own and job=evaluate):
     action_repeat: null    # null = as in training (planner.*); any other planner setting
     horizon: null          # with ++algorithm.eval.planner.<key>=<value>. Cup retrieval,
-    num_candidates: null   # trained at 1, evaluated at action_repeat 2: stage 1 46 -> 67 of
-    iterations: null       # 300 (docs/diagnose.md, "a longer look-ahead")
+    num_candidates: null   # trained at 1, evaluated at action_repeat 2: stage 1 65 -> 82 of
+    iterations: null       # 420 over seven seeds, behind on three (docs/diagnose.md)
