@@ -187,7 +187,7 @@ class EvalConfig:
     planner: dict[str, Any] = field(default_factory=dict)
 
     def planner_overrides(self) -> dict[str, Any]:
-        """The evaluation planner's settings that differ from the training planner's."""
+        """The evaluation planner's settings that are set (null: as the training planner)."""
         return {k: v for k, v in dict(self.planner or {}).items() if v is not None}
 
 
