@@ -27,6 +27,7 @@ from avid_rl.runs.components import (
     algorithm_cfg,
     build_eval_planner,
     build_planner,
+    eval_planner_settings,
     robot_env,
     to_plain,
 )
@@ -136,7 +137,8 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     eval_planner = (build_eval_planner(cfg, world_model) if algo.eval.planner_overrides()
                     else planner)
     result = evaluate(eval_env, model, classifiers, eval_planner, algo, run_dir / "eval",
-                      training=training, run_dir=run_dir / "train")
+                      training=training, run_dir=run_dir / "train",
+                      settings={"planner": eval_planner_settings(cfg)})
     held = wm["held_out"]
     extra = {"instruction images": instr["figure"], "translator": cfg.translator.name,
              "world model (held out)": f"reconstruction PSNR {held['recon_psnr']:.1f} dB; "
@@ -209,7 +211,8 @@ def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)  # loaded in place below
     out = Path(algo.eval.out) if algo.eval.out else run_dir / "eval"
     result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
-                                 build_eval_planner(cfg, world_model), algo, out)
+                                 build_eval_planner(cfg, world_model), algo, out,
+                                 settings={"planner": eval_planner_settings(cfg)})
     if algo.eval.out:  # a second look: the run's own evaluation and report stay
         log.info("per-stage success %s; results: %s", [f"{r:.0%}" for r in result.rates],
                  out / "eval.json")

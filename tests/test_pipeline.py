@@ -43,8 +43,15 @@ def test_smoke_main_job_end_to_end(tmp_path: Path) -> None:
     own = {p: p.stat().st_mtime_ns for p in (run / "results.json", run / "report.md",
                                              run / "eval" / "eval.json")}
     again = run_job(smoke_cfg(tmp_path, "job=evaluate", "algorithm.eval.trials=3",
-                              f"algorithm.eval.out={tmp_path / 'second'}"))
-    assert json.loads((tmp_path / "second" / "eval.json").read_text())["n_trials"] == 3
+                              f"algorithm.eval.out={tmp_path / 'second'}",
+                              "algorithm.eval.planner.action_repeat=2"))
+    second = json.loads((tmp_path / "second" / "eval.json").read_text())
+    assert second["n_trials"] == 3
+    # each eval.json says which planner made it: the second look planned at action repeat 2
+    first = json.loads((run / "eval" / "eval.json").read_text())
+    assert first["settings"]["planner"]["action_repeat"] == 1
+    assert second["settings"]["planner"]["action_repeat"] == 2
+    assert second["settings"]["planner"]["horizon"] == first["settings"]["planner"]["horizon"]
     assert len(again["success_rate"]) == 3
     assert {p: p.stat().st_mtime_ns for p in own} == own
 

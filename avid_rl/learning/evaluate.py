@@ -139,6 +139,9 @@ class EvalResult:
     wall_s: float
     training: dict[str, Any] = field(default_factory=dict)
     files: dict[str, str] = field(default_factory=dict)
+    # what the evaluation ran with that training may not have (the planner's settings),
+    # so that a second evaluation's eval.json says how it was made
+    settings: dict[str, Any] = field(default_factory=dict)
 
     @property
     def reached(self) -> list[int]:
@@ -150,7 +153,7 @@ class EvalResult:
         return {"num_stages": self.num_stages, "n_trials": len(self.trials),
                 "successes": self.successes, "rates": self.rates, "reached": self.reached,
                 "intervals": [list(iv) for iv in self.intervals], "wall_s": self.wall_s,
-                "training": self.training, "files": self.files,
+                "training": self.training, "settings": self.settings, "files": self.files,
                 "trials": [{k: v for k, v in asdict(t).items() if k not in ("frames", "trace")}
                            for t in self.trials]}
 
@@ -314,23 +317,27 @@ def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner
 def evaluate(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
              cfg: AlgorithmConfig, out_dir: str | os.PathLike,
              training: dict[str, Any] | None = None, run_dir: str | os.PathLike | None = None,
-             image_scale: int = 4, task: str = "task") -> EvalResult:
+             image_scale: int = 4, task: str = "task",
+             settings: dict[str, Any] | None = None) -> EvalResult:
     """Run ``cfg.eval.trials`` trials of AVID's latent policy; write the results.
 
     ``training`` is the trainer's :meth:`summary` (key presses, images, interventions);
     ``run_dir`` the training run folder, whose query log gives the Fig. 5 plot (and is
-    copied as ``queries.csv``); ``task`` names the table's columns.
+    copied as ``queries.csv``); ``task`` names the table's columns; ``settings`` (e.g. the
+    planner's) are written to ``eval.json`` as they are.
     """
     policy = LatentStagePolicy(model, classifiers, planner, int(env.action_dim))
     return evaluate_policy(env, policy, cfg, out_dir, training=training, run_dir=run_dir,
-                           image_scale=image_scale, task=task, desc="AVID evaluation")
+                           image_scale=image_scale, task=task, desc="AVID evaluation",
+                           settings=settings)
 
 
 def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                     out_dir: str | os.PathLike, training: dict[str, Any] | None = None,
                     run_dir: str | os.PathLike | None = None, image_scale: int = 4,
                     task: str = "task", desc: str = "evaluation",
-                    max_steps: int | None = None) -> EvalResult:
+                    max_steps: int | None = None,
+                    settings: dict[str, Any] | None = None) -> EvalResult:
     """Run ``cfg.eval.trials`` trials of any :class:`StagePolicy` on seeds
     ``cfg.eval.seed + i`` under the one protocol; write trials.csv, table.md, eval.json,
     videos (and the feedback plot when ``run_dir`` has a query log)."""
@@ -352,7 +359,8 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
     result = EvalResult(num_stages=S, trials=trials, successes=successes,
                         rates=[k / len(trials) for k in successes],
                         intervals=[wilson_interval(k, len(trials)) for k in successes],
-                        wall_s=time.monotonic() - t0, training=dict(training or {}))
+                        wall_s=time.monotonic() - t0, training=dict(training or {}),
+                        settings=dict(settings or {}))
     result.files["trials_csv"] = str(write_trials_csv(trials, S, out / "trials.csv"))
     result.files["table_md"] = str(write_table(result, out / "table.md", task=task))
     for t in trials:
@@ -375,8 +383,8 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
 
 def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
                         classifiers: Classifiers, planner: Planner, cfg: AlgorithmConfig,
-                        out_dir: str | os.PathLike | None = None, task: str = "task"
-                        ) -> EvalResult:
+                        out_dir: str | os.PathLike | None = None, task: str = "task",
+                        settings: dict[str, Any] | None = None) -> EvalResult:
     """Eval only: load the trainer checkpoint's model and classifiers, then :func:`evaluate`."""
     ck = load_trained(run_dir, model, classifiers)
     c = ck["counters"]
@@ -392,7 +400,7 @@ def evaluate_checkpoint(run_dir: str | os.PathLike, env: Env, model: Model,
     run_dir = Path(run_dir)
     return evaluate(env, model, classifiers, planner, cfg,
                     out_dir if out_dir is not None else run_dir / "eval",
-                    training=training, run_dir=run_dir, task=task)
+                    training=training, run_dir=run_dir, task=task, settings=settings)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -240,6 +240,12 @@ def build_eval_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentP
     return build_planner(cfg, world_model, algorithm_cfg(cfg).eval.planner_overrides())
 
 
+def eval_planner_settings(cfg: DictConfig) -> dict[str, Any]:
+    """The evaluation planner's settings, resolved (for ``eval.json``)."""
+    merged = OmegaConf.merge(cfg.planner, algorithm_cfg(cfg).eval.planner_overrides())
+    return {k: v for k, v in to_plain(merged).items() if not k.startswith("_")}
+
+
 def algorithm_cfg(cfg: DictConfig) -> Any:
     """Algorithm 1's settings (``cfg.algorithm``) as an ``AlgorithmConfig``."""
     return instantiate(cfg.algorithm, _convert_="all")
