@@ -214,25 +214,29 @@ def build_classifiers(cfg: DictConfig) -> torch.nn.Module:
     return instantiate(cfg.classifier.build)
 
 
+def planner_config(cfg: DictConfig, overrides: dict[str, Any] | None = None) -> DictConfig:
+    """``cfg.planner`` with ``overrides`` (e.g. ``algorithm.eval.planner``'s set values) in
+    place of its settings; a key it does not have is an error that names it."""
+    if not overrides:
+        return cfg.planner
+    unknown = sorted(set(overrides) - set(cfg.planner) - {"_target_"})
+    if unknown:
+        raise ValueError(f"planner settings {unknown} are not settings of planner="
+                         f"{OmegaConf.select(cfg, 'planner._target_')} (it has: "
+                         f"{sorted(k for k in cfg.planner if not k.startswith('_'))})")
+    return OmegaConf.merge(cfg.planner, overrides)
+
+
 def build_planner(cfg: DictConfig, world_model: torch.nn.Module,
                   overrides: dict[str, Any] | None = None) -> LatentPlanner:
-    """``cfg.planner`` is partial: the model comes now, the reward at every call.
-
-    ``overrides`` (e.g. ``algorithm.eval.planner``'s set values) replace settings of
-    ``cfg.planner``; a key it does not have is an error that names it."""
+    """``cfg.planner`` (with :func:`planner_config`'s ``overrides``) is partial: the model
+    comes now, the reward at every call."""
 
     def no_reward(latent: torch.Tensor) -> torch.Tensor:
         return torch.zeros(latent.shape[:-1])
 
-    planner_cfg = cfg.planner
-    if overrides:
-        unknown = sorted(set(overrides) - set(planner_cfg) - {"_target_"})
-        if unknown:
-            raise ValueError(f"planner settings {unknown} are not settings of planner="
-                             f"{OmegaConf.select(cfg, 'planner._target_')} (it has: "
-                             f"{sorted(k for k in planner_cfg if not k.startswith('_'))})")
-        planner_cfg = OmegaConf.merge(planner_cfg, overrides)
-    return LatentPlanner(instantiate(planner_cfg)(model=world_model, reward_fn=no_reward))
+    made = instantiate(planner_config(cfg, overrides))
+    return LatentPlanner(made(model=world_model, reward_fn=no_reward))
 
 
 def build_eval_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentPlanner:
@@ -242,7 +246,7 @@ def build_eval_planner(cfg: DictConfig, world_model: torch.nn.Module) -> LatentP
 
 def eval_planner_settings(cfg: DictConfig) -> dict[str, Any]:
     """The evaluation planner's settings, resolved (for ``eval.json``)."""
-    merged = OmegaConf.merge(cfg.planner, algorithm_cfg(cfg).eval.planner_overrides())
+    merged = planner_config(cfg, algorithm_cfg(cfg).eval.planner_overrides())
     return {k: v for k, v in to_plain(merged).items() if not k.startswith("_")}
 
 
