@@ -58,12 +58,12 @@ CAMERAS = {
     "pitch30": {"camera_pitch": 30.0},
 }
 STRICT_FPR = 0.05
-PULL = 3  # the scripted plan's "pull" waypoint: recording stops there
 
 
 def handle_approaches(sim: dict, episodes: int, seed: int) -> dict[str, torch.Tensor]:
-    """Scripted approaches to the handle with offset grasp points, per frame: pixels, held,
-    the tcp's distance to the handle, the episode."""
+    """Scripted approaches to the handle with offset grasp points, recorded until the pull
+    starts; per frame: pixels, held, the tcp's distance to the handle, the episode, the
+    finger closure and whether the episode's grasp point was offset."""
     from avid_rl.sim import make_composer_env
     from avid_rl.sim.scripted import ScriptedController
 
@@ -75,10 +75,10 @@ def handle_approaches(sim: dict, episodes: int, seed: int) -> dict[str, torch.Te
         ctrl.reset(env)
         rng = np.random.RandomState(seed + 100_000 + ep)
         offset = rng.uniform(-OFFSET, OFFSET, 3) * (rng.rand() < OFFSET_SHARE)
-        ctrl._offsets[1] = offset  # the "at handle" waypoint: where the fingers close
+        ctrl.set_offset("at handle", offset)  # where the fingers close
         for _ in range(40):
             ts = env.step(ctrl.act(ts))
-            if ctrl._index >= PULL:
+            if ctrl.waypoint == "pull":
                 break
             state = env.task.privileged_state(env.physics)
             pixels.append(np.asarray(ts.observation["pixels"]).copy())
@@ -105,7 +105,9 @@ def hook_share(data: dict[str, torch.Tensor], mask: torch.Tensor | None = None) 
 
 
 def online_frames(runs: list[str]) -> dict[str, torch.Tensor]:
-    """The online frames of finished runs: pixels, held (stage 1's predicate), distance."""
+    """The online frames of finished runs: pixels, held (stage 1's predicate), the tcp's
+    distance to the handle, the segment (attempt or reset) and its goal stage, the finger
+    closure and the grip command that led to the frame."""
     from avid_rl.data.storage import load_frames
     from avid_rl.learning.stagewise import DATA_DIR
 
@@ -129,7 +131,8 @@ def online_frames(runs: list[str]) -> dict[str, torch.Tensor]:
             n_segments = int(segment[-1][-1])
             goal.append(f["stage"].flatten().clone())
             closure.append(f["state", "grip"].flatten().clone())
-            # the grip command that led to each frame (the frame's own action is the next)
+            # the grip command that led to each frame (a frame's stored action is the one
+            # taken from it; a chunk's first frame keeps its own)
             grip = f["action"][:, GRIP].clone()
             last_grip.append(torch.cat([grip[:1], grip[:-1]]))
     return {"pixels": torch.cat(pixels), "held": torch.cat(held), "dist": torch.cat(dist),

@@ -68,6 +68,28 @@ def test_scripted_demo_completes_all_stages(task, embodiment):
     assert actions.dtype == np.float32 and np.all(np.abs(actions) <= 1)
 
 
+def test_set_offset_moves_one_waypoint_and_refuses_what_is_not_in_the_plan():
+    """A probe's grasp beside the handle: the fingers close where the offset says."""
+    env = env_for("cup_retrieval", "robot")
+    ts = env.reset()
+    ctrl = ScriptedController("cup_retrieval", "robot", rng=0, noise=0.0)
+    ctrl.reset(env)
+    with pytest.raises(ValueError, match="no waypoint 'at the handle'"):
+        ctrl.set_offset("at the handle", [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="offset must be 3 finite numbers"):
+        ctrl.set_offset("at handle", [0.03, 0.0])
+    offset = np.array([0.03, 0.0, 0.0])
+    ctrl.set_offset("at handle", offset)
+    for _ in range(60):
+        if ctrl.waypoint == "grasp handle":
+            break
+        ts = env.step(ctrl.act(ts))
+    assert ctrl.waypoint == "grasp handle"
+    state = env.task.privileged_state(env.physics)
+    assert np.linalg.norm(state["ee_pos"] - (state["handle_pos"] + offset)) < 0.012
+    assert np.linalg.norm(state["ee_pos"] - state["handle_pos"]) > 0.02
+
+
 def test_pressed_final_stage_robot():
     env = env_for("coffee", "robot", final_stage="pressed")
     _, _, stages = run_demo(env, ScriptedController("coffee", "robot", rng=0), 150)

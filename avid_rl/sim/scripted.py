@@ -182,6 +182,18 @@ class ScriptedController:
         self._grip = OPEN
         self.state = task.privileged_state(env.physics)
 
+    def set_offset(self, label: str, offset) -> None:
+        """Move waypoint ``label``'s target by ``offset`` (m, xyz) this episode, in place of
+        its drawn jitter (after ``reset``): a grasp beside the handle for a probe of what the
+        camera shows (benchmarks/bench_handle_ceiling.py)."""
+        labels = [wp.label for wp in self._plan]
+        if label not in labels:
+            raise ValueError(f"no waypoint {label!r} in this plan (it has: {labels})")
+        offset = np.asarray(offset, dtype=np.float64)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f"offset must be 3 finite numbers (m), got {offset.tolist()!r}")
+        self._offsets[labels.index(label)] = offset
+
     def ee(self) -> np.ndarray:
         return np.asarray(self.state["ee_pos"], dtype=np.float64)
 
