@@ -104,6 +104,14 @@ def hook_share(data: dict[str, torch.Tensor], mask: torch.Tensor | None = None) 
             "closure_median": round(float(c.median()), 3) if len(c) else None}
 
 
+def hook_recalls(p: torch.Tensor, data: dict[str, torch.Tensor], at: float) -> list:
+    """Recall at ``at`` on the held frames that are hooks, and on those with the bar between
+    the fingers (``None`` where there are none)."""
+    hook = data["held"] & (data["closure"] > HOOK)
+    return [round(float((p[m] > at).float().mean()), 3) if m.any() else None
+            for m in (hook, data["held"] & ~hook)]
+
+
 def online_frames(runs: list[str]) -> dict[str, torch.Tensor]:
     """The online frames of finished runs: pixels, held (stage 1's predicate), the tcp's
     distance to the handle, the segment (attempt or reset) and its goal stage, the finger
@@ -243,11 +251,15 @@ def picture(data: dict[str, torch.Tensor], path: Path, n: int = 6) -> None:
     rows = []
     for mask in (data["held"], near_misses(data)):
         idx = torch.nonzero(mask).flatten()
-        idx = idx[torch.linspace(0, len(idx) - 1, n).long()]
-        rows.append(np.concatenate([np.kron(data["pixels"][i].numpy(),
-                                            np.ones((3, 3, 1), np.uint8)) for i in idx], 1))
+        rows.append(strip(data["pixels"], idx[torch.linspace(0, len(idx) - 1, n).long()]))
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, np.concatenate(rows, 0))
+
+
+def strip(pixels: torch.Tensor, idx: torch.Tensor) -> np.ndarray:
+    """The frames ``idx`` side by side, each 3x."""
+    return np.concatenate([np.kron(pixels[i].numpy(), np.ones((3, 3, 1), np.uint8))
+                           for i in idx], 1)
 
 
 def hardest(data: dict[str, torch.Tensor], p: torch.Tensor, near: torch.Tensor, path: Path,
@@ -260,8 +272,7 @@ def hardest(data: dict[str, torch.Tensor], p: torch.Tensor, near: torch.Tensor, 
     for mask, sign in ((near, 1.0), (data["held"], -1.0)):
         idx = torch.nonzero(mask).flatten()
         idx = idx[(sign * p[idx]).topk(min(n, len(idx))).indices]
-        rows.append(np.concatenate([np.kron(data["pixels"][i].numpy(),
-                                            np.ones((3, 3, 1), np.uint8)) for i in idx], 1))
+        rows.append(strip(data["pixels"], idx))
         shown.append(idx)
     iio.imwrite(path, np.concatenate(rows, 0))
     return [{"p": round(float(p[i]), 3),
@@ -317,10 +328,7 @@ def on_runs(args: argparse.Namespace) -> dict:
     net = fit_supervised(pixel_net(), train["pixels"], train["held"], near_tr, args.steps)
     p_pixels = predict(net, test["pixels"])
     out["pixels_supervised"] = scored(p_pixels, test["held"], near_te)
-    hook = test["held"] & (test["closure"] > HOOK)
-    out["pixels_supervised"]["recall_hooks_vs_bar_between"] = [
-        round(float((p_pixels[m] > 0.5).float().mean()), 3) if m.any() else None
-        for m in (hook, test["held"] & ~hook)]
+    out["pixels_supervised"]["recall_hooks_vs_bar_between"] = hook_recalls(p_pixels, test, 0.5)
     out["pixels_supervised"]["seconds"] = round(time.time() - t0)
     out["pixels_supervised"]["hardest_near_misses"] = hardest(
         test, p_pixels, near_te, Path(args.png_dir) / "handle_ceiling_hardest.png")
@@ -351,10 +359,7 @@ def on_runs(args: argparse.Namespace) -> dict:
         with torch.no_grad():
             p = c1.prob(z_te, 1)
         out["avid_c1"][n] = scored(p, test["held"], near_te, alpha)
-        hook = test["held"] & (test["closure"] > HOOK)
-        out["avid_c1"][n]["recall_hooks_vs_bar_between"] = [
-            round(float((p[m] > alpha).float().mean()), 3) if m.any() else None
-            for m in (hook, test["held"] & ~hook)]
+        out["avid_c1"][n]["recall_hooks_vs_bar_between"] = hook_recalls(p, test, alpha)
         print(f"AVID's C_1 + {n} labels of each kind: {json.dumps(out['avid_c1'][n])}", flush=True)
     return out
 
