@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from avid_rl import keys
 from avid_rl.envs.avid_env import make_env
@@ -196,6 +196,16 @@ def ingest_job(cfg: DictConfig) -> dict[str, Any]:
     return {"path": str(out), "frames": int(frames.shape[0])}
 
 
+def eval_lab_cfg(cfg: DictConfig, task_sim: dict[str, Any]) -> DictConfig:
+    """``cfg`` with ``task_sim`` over ``task.sim`` (``cfg`` itself when there is none)."""
+    if not task_sim:
+        return cfg
+    out = cfg.copy()
+    with open_dict(out):
+        out.task.sim = OmegaConf.merge(out.task.get("sim") or {}, task_sim)
+    return out
+
+
 def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     """``job=evaluate``: evaluate the checkpoint of this run folder's Algorithm 1 training."""
     from avid_rl.learning.evaluate import evaluate_checkpoint
@@ -205,14 +215,20 @@ def evaluate_job(cfg: DictConfig) -> dict[str, Any]:
     if not (run_dir / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(f"no trained checkpoint at {str(run_dir / 'train')!r}; run the "
                                 "main job first or set +checkpoint_dir=<run folder>")
-    summary, _, world_model, classifiers = trained_components(cfg)
     algo = algorithm_cfg(cfg)
+    if algo.eval.task_sim and not algo.eval.out:
+        raise ValueError("algorithm.eval.task_sim needs algorithm.eval.out: an evaluation in "
+                         "another lab must not rewrite the run's own report")
+    summary, _, world_model, classifiers = trained_components(cfg)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), run_dir / "train")
-    env = robot_env(cfg, int(cfg.seed) + 1, world_model, classifiers)  # loaded in place below
+    env = robot_env(eval_lab_cfg(cfg, algo.eval.task_sim), int(cfg.seed) + 1, world_model,
+                    classifiers)  # loaded in place below
     out = Path(algo.eval.out) if algo.eval.out else run_dir / "eval"
     result = evaluate_checkpoint(run_dir / "train", env, model, classifiers,
                                  build_eval_planner(cfg, world_model), algo, out,
-                                 settings={"planner": eval_planner_settings(cfg)})
+                                 settings={"planner": eval_planner_settings(cfg),
+                                           **({"task_sim": dict(algo.eval.task_sim)}
+                                              if algo.eval.task_sim else {})})
     if algo.eval.out:  # a second look: the run's own evaluation and report stay
         log.info("per-stage success %s; results: %s", [f"{r:.0%}" for r in result.rates],
                  out / "eval.json")

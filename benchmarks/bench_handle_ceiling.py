@@ -2,7 +2,7 @@
 it? The ceiling per camera, and on the robot's own online frames.
 
 Run: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_handle_ceiling.py
-     [--episodes 300] [--steps 1500] [--cameras lab zoom pitch30]
+     [--episodes 300] [--steps 1500] [--cameras lab zoom pitch30] [--handle-grasp between]
      [--train-runs DIR.. --test-runs DIR.. [--labels 0 10 40 160] -- HYDRA_OVERRIDES]
 
 AVID stops a stage when C_i passes alpha on what the camera shows, so a grasp that no
@@ -285,7 +285,8 @@ def per_camera(args: argparse.Namespace) -> dict:
     out = {}
     for cam in args.cameras:
         t0 = time.time()
-        data = handle_approaches(CAMERAS[cam], args.episodes, args.seed)
+        sim = {**CAMERAS[cam], "handle_grasp": args.handle_grasp}
+        data = handle_approaches(sim, args.episodes, args.seed)
         train = data["episode"] < int(0.8 * args.episodes)
         near = near_misses(data)
         net = fit_supervised(pixel_net(), data["pixels"][train], data["held"][train],
@@ -295,7 +296,8 @@ def per_camera(args: argparse.Namespace) -> dict:
                              near[test]), "frames": len(train), "seconds": round(time.time() - t0),
                     "exact_grasps": hook_share(data, ~data["offset"]),
                     "offset_grasps": hook_share(data, data["offset"])}
-        picture(data, Path(args.png_dir) / f"handle_ceiling_{cam}.png")
+        suffix = "" if args.handle_grasp == "contact" else f"_{args.handle_grasp}"
+        picture(data, Path(args.png_dir) / f"handle_ceiling_{cam}{suffix}.png")
         print(f"camera {cam}: {json.dumps(out[cam])}", flush=True)
     return out
 
@@ -370,6 +372,9 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=1500, help="supervised training steps")
     p.add_argument("--seed", type=int, default=50000, help="probe scenes (not an eval seed)")
     p.add_argument("--cameras", nargs="*", default=list(CAMERAS), choices=list(CAMERAS))
+    p.add_argument("--handle-grasp", default="contact", choices=("contact", "between"),
+                   help="stage 1's predicate for the per-camera part (task.sim.handle_grasp): "
+                        "with between, hooks are near misses")
     p.add_argument("--png-dir", default="outputs/bench")
     p.add_argument("--train-runs", nargs="*", default=[])
     p.add_argument("--test-runs", nargs="*", default=[])

@@ -1,7 +1,9 @@
 """Scripted-demo success rates (all stages) per task x embodiment, plus random actions.
 
 Run: .venv/bin/python benchmarks/bench_scripted_success.py [--episodes 50] [--max-speed 0.6]
-     [--control-timestep 0.05] [--tasks coffee cup_retrieval]
+     [--control-timestep 0.05] [--tasks coffee cup_retrieval] [--first-seed 0]
+     [--sim KEY=VALUE ..]  (task keyword arguments, e.g. handle_grasp=between for
+     cup_retrieval: the same as the main job's task.sim.KEY=VALUE)
 Each episode uses a fresh seed (env random_state and controller rng = seed). Also prints
 how often uniformly random robot actions reach stage 1 within the same step budget.
 """
@@ -20,6 +22,20 @@ from avid_rl.sim import TASK_NAMES, make_composer_env
 from avid_rl.sim.scripted import ScriptedController, run_demo
 
 
+def sim_kwargs(parser: argparse.ArgumentParser, pairs: list[str]) -> dict:
+    """``KEY=VALUE`` strings as task keyword arguments (a number where one parses)."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            parser.error(f"--sim takes KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--episodes", type=int, default=50)
@@ -29,11 +45,15 @@ def main() -> None:
     parser.add_argument("--control-timestep", type=float, default=0.05,
                         help="seconds per action (the main job's env.control_timestep)")
     parser.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), choices=TASK_NAMES)
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="episodes use seeds first-seed, first-seed + 1, ...")
+    parser.add_argument("--sim", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="task keyword arguments (numbers are parsed; the rest stay text)")
     parser.add_argument("--figure", default=None,
                         help="write a PNG strip of each combination's seed-0 demo here")
     args = parser.parse_args()
     env_kwargs = {"random_state": 0, "max_speed": args.max_speed,
-                  "control_timestep": args.control_timestep}
+                  "control_timestep": args.control_timestep, **sim_kwargs(parser, args.sim)}
     strips = []
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
     for task in args.tasks:
@@ -41,11 +61,12 @@ def main() -> None:
             env = make_composer_env(task, embodiment, **env_kwargs)
             successes, lengths, stage_counts = 0, [], np.zeros(env.task.num_stages)
             start = time.perf_counter()
-            for seed in tqdm(range(args.episodes), desc=f"{task}/{embodiment}", leave=False):
+            seeds = range(args.first_seed, args.first_seed + args.episodes)
+            for seed in tqdm(seeds, desc=f"{task}/{embodiment}", leave=False):
                 env._random_state = np.random.RandomState(seed)  # fresh seed, same build
                 ctrl = ScriptedController(task, embodiment, rng=seed, noise=args.noise)
                 steps, actions, stages = run_demo(env, ctrl, args.max_steps)
-                if seed == 0 and args.figure:
+                if seed == args.first_seed and args.figure:
                     frames = [ts.observation["pixels"] for ts in steps]
                     picks = np.linspace(0, len(frames) - 1, 12).round().astype(int)
                     strips.append(np.concatenate([frames[i] for i in picks], axis=1))

@@ -54,6 +54,16 @@ def test_smoke_main_job_end_to_end(tmp_path: Path) -> None:
     assert second["settings"]["planner"]["horizon"] == first["settings"]["planner"]["horizon"]
     assert len(again["success_rate"]) == 3
     assert {p: p.stat().st_mtime_ns for p in own} == own
+    # ... and in another lab (a stricter predicate): only beside eval.out, and said so
+    other_lab = ("job=evaluate", "algorithm.eval.trials=1",
+                 "+algorithm.eval.task_sim.final_stage=pressed")
+    with pytest.raises(ValueError, match="task_sim needs algorithm.eval.out"):
+        run_job(smoke_cfg(tmp_path, *other_lab))
+    run_job(smoke_cfg(tmp_path, *other_lab, f"algorithm.eval.out={tmp_path / 'pressed'}"))
+    pressed = json.loads((tmp_path / "pressed" / "eval.json").read_text())
+    assert pressed["settings"]["task_sim"] == {"final_stage": "pressed"}
+    assert "task_sim" not in first["settings"]
+    assert {p: p.stat().st_mtime_ns for p in own} == own
 
 
 def test_phase_keys_follow_their_inputs(tmp_path: Path) -> None:

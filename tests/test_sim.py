@@ -90,6 +90,25 @@ def test_set_offset_moves_one_waypoint_and_refuses_what_is_not_in_the_plan():
     assert np.linalg.norm(state["ee_pos"] - state["handle_pos"]) > 0.02
 
 
+def test_handle_grasp_between_refuses_a_hook_and_keeps_the_demo_grasp():
+    """Closed fingers pressed on top of the bar count as stage 1 under ``contact`` but not
+    under ``between``; the scripted grasp (the bar between the pads) passes both."""
+    with pytest.raises(ValueError, match="handle_grasp must be one of"):
+        make_composer_env("cup_retrieval", "robot", random_state=0, handle_grasp="hook")
+    env = env_for("cup_retrieval", "robot", handle_grasp="between")
+    emb = env.task.embodiment
+    env.reset()
+    for _ in range(60):  # closed fingers driven onto the bar's top
+        state = env.task.privileged_state(env.physics)
+        goal = state["handle_pos"] + np.array([0.0, 0.0, 0.025])
+        env.step(np.append(np.clip(8 * (goal - state["ee_pos"]), -1, 1), 1.0).astype(np.float32))
+    assert emb.grip(env.physics) > 0.95
+    assert emb.holding_handle(env.physics) and not emb.holding_handle(env.physics, True)
+    assert not env.task.stage_predicates(env.physics)[0]
+    _, _, stages = run_demo(env, ScriptedController("cup_retrieval", "robot", rng=0), 150)
+    assert stages[-1] == env.task.num_stages
+
+
 def test_pressed_final_stage_robot():
     env = env_for("coffee", "robot", final_stage="pressed")
     _, _, stages = run_demo(env, ScriptedController("coffee", "robot", rng=0), 150)

@@ -185,6 +185,10 @@ class EvalConfig:
     # planner settings at evaluation over ``cfg.planner`` (None values: as in training);
     # a look-ahead that the run's training does not share (docs/diagnose.md)
     planner: dict[str, Any] = field(default_factory=dict)
+    # job=evaluate only, with ``out``: task keyword arguments the evaluation's lab takes
+    # over ``task.sim``'s (a second look under a stricter predicate, e.g. cup retrieval's
+    # handle_grasp=between); the run's phases and checkpoint stay those of ``task.sim``
+    task_sim: dict[str, Any] = field(default_factory=dict)
 
     def planner_overrides(self) -> dict[str, Any]:
         """The evaluation planner's settings that are set (null: as the training planner)."""

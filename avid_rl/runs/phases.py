@@ -67,6 +67,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "classifier.train.approach_scale": ("classifier.train.approach_scale", 1.0),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
     "instructions.delay": ("instructions.delay", 0),
+    "task.sim.handle_grasp": ("task.sim.handle_grasp", "contact"),
 }
 
 

@@ -69,7 +69,7 @@ class Embodiment:
     def holding_cup(self, physics) -> bool:
         raise NotImplementedError
 
-    def holding_handle(self, physics) -> bool:
+    def holding_handle(self, physics, between: bool = False) -> bool:
         raise NotImplementedError
 
 
@@ -144,11 +144,22 @@ class RobotEmbodiment(Embodiment):
             return False
         return self._pads_touch(physics, int(physics.model.name2id("cup/cup_body", "geom")))
 
-    def holding_handle(self, physics) -> bool:
+    def holding_handle(self, physics, between: bool = False) -> bool:
+        """Both pads touch the handle bar and the grip closes; with ``between``, the bar's
+        axis must also lie between the two pads along the closing direction (a grasp, not
+        closed fingers pressed against the bar from one side: a hook)."""
         if self.cabinet is None or self._action[3] <= 0:
             return False
         gid = int(physics.model.name2id("drawer_cabinet/handle_bar", "geom"))
-        return self._pads_touch(physics, gid)
+        if not self._pads_touch(physics, gid):
+            return False
+        return not between or self._bar_between_pads(physics, gid)
+
+    def _bar_between_pads(self, physics, gid: int) -> bool:
+        left, right = (physics.data.geom_xpos[i] for i in self._pads(physics))
+        axis = left - right
+        bar = physics.data.geom_xpos[gid]
+        return float(np.dot(left - bar, axis)) > 0 > float(np.dot(right - bar, axis))
 
 
 class HumanEmbodiment(Embodiment):
@@ -245,7 +256,8 @@ class HumanEmbodiment(Embodiment):
     def holding_cup(self, physics) -> bool:
         return self._attached == "cup"
 
-    def holding_handle(self, physics) -> bool:
+    def holding_handle(self, physics, between: bool = False) -> bool:
+        # the kinematic hand attaches the drawer only from its grasp: always between
         return self._attached == "drawer"
 
     @property

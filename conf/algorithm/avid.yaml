@@ -50,3 +50,5 @@ eval:
     horizon: null          # with ++algorithm.eval.planner.<key>=<value>. Cup retrieval,
     num_candidates: null   # trained at 1, evaluated at action_repeat 2: stage 1 65 -> 82 of
     iterations: null       # 420 over seven seeds, behind on three (docs/diagnose.md)
+  task_sim: {}             # job=evaluate with out only: task.sim keys for the evaluation's lab
+                           # alone, e.g. {handle_grasp: between} (the run's phases keep task.sim)

@@ -3,6 +3,9 @@ num_stages: 5
 # keyword arguments of the composer task (avid_rl.sim.tasks.CupRetrievalTask)
 sim:
   drawer_open_distance: 0.12  # metres the drawer must be open for stage 2
+  # stage 1: both finger pads on the handle bar (contact: closed fingers pressed on the bar
+  # from one side, a hook, count) or also the bar between the pads (between)
+  handle_grasp: contact
 demo_steps: 200
 budget:
   human_demos: 20          # 600 demo images

@@ -19,11 +19,20 @@ class CupRetrievalTask(AvidTask):
                    "cup_on_cabinet")
     LIFT_CLEARANCE = 0.07  # stage 3: end effector this far above the cabinet top
 
-    def __init__(self, *args, drawer_open_distance: float = 0.12, **kwargs) -> None:
+    HANDLE_GRASPS = ("contact", "between")
+
+    def __init__(self, *args, drawer_open_distance: float = 0.12,
+                 handle_grasp: str = "contact", **kwargs) -> None:
         if not 0 < drawer_open_distance < DrawerCabinet.MAX_OPEN:
             raise ValueError(f"drawer_open_distance must be in (0, {DrawerCabinet.MAX_OPEN}), "
                              f"got {drawer_open_distance}")
+        if handle_grasp not in self.HANDLE_GRASPS:
+            raise ValueError(f"handle_grasp must be one of {self.HANDLE_GRASPS}, "
+                             f"got {handle_grasp!r}")
         self.drawer_open_distance = float(drawer_open_distance)
+        # stage 1's predicate: both pads on the bar ("contact", a hook counts), or also the
+        # bar between the pads ("between", the demos' grasp)
+        self.handle_between = handle_grasp == "between"
         super().__init__(*args, **kwargs)
 
     def _build_props(self) -> None:
@@ -68,7 +77,7 @@ class CupRetrievalTask(AvidTask):
         cup = self.cup.bottom_pos(physics)
         handle = self.cabinet.handle_pos(physics)
         top = self.cabinet.top_pos(physics)
-        holding_handle = self.embodiment.holding_handle(physics)
+        holding_handle = self.embodiment.holding_handle(physics, self.handle_between)
         grasped = holding_handle
         opened = self.cabinet.drawer_open(physics) >= self.drawer_open_distance
         lifted = (not holding_handle and self.embodiment.grip(physics) < 0.5
@@ -91,6 +100,7 @@ class CupRetrievalTask(AvidTask):
         state = self._cup_common(physics)
         state["drawer_pos"] = np.array([self.cabinet.drawer_open(physics)])
         state["handle_pos"] = self.cabinet.handle_pos(physics)
-        state["handle_grasped"] = np.array([float(self.embodiment.holding_handle(physics))])
+        state["handle_grasped"] = np.array([float(self.embodiment.holding_handle(
+            physics, self.handle_between))])
         state["cabinet_top"] = self.cabinet.top_pos(physics)
         return state
