@@ -74,6 +74,11 @@ def test_feedback_proportions_and_plot(tmp_path) -> None:
     assert p["success"].tolist() == [0.0, 0.0, 0.5, 1.0]
     q = feedback_proportions([], ["failure", "none", "success", "intervention"], window=10)
     assert q["none"].tolist() == pytest.approx([0, 0.5, 1 / 3, 0.5])
+    # a peak question answers for its attempt where the attempt itself had no feedback
+    peak = [{"attempt": 1, "kind": "peak", "answer": False},
+            {"attempt": 2, "kind": "peak", "answer": True}]
+    r = feedback_proportions(peak, ["success", "none", "failure"], window=1)
+    assert r["failure"].tolist() == [0.0, 1.0, 1.0] and r["success"].tolist() == [1.0, 0, 0]
     png = plot_feedback(records, tmp_path / "fb.png", attempts=4)
     img = iio.imread(png)
     assert img.ndim == 3 and img.shape[0] > 100 and img.std() > 10

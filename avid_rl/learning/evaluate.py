@@ -486,7 +486,9 @@ def feedback_proportions(records: list[dict[str, Any]], attempts: list[str] | in
 
     ``attempts`` is the per-attempt outcome list of the attempt log or, from a query log
     alone, the number of attempts (attempts without an ``"attempt"``-kind query count as
-    no feedback; EXPLORE queries are not attempts and are left out, as in Fig. 5).
+    no feedback; EXPLORE queries are not attempts and are left out, as in Fig. 5). A
+    ``"peak"`` question (``query_peak_above``) is its attempt's feedback where the attempt
+    had none: the person answered about that attempt's best frame.
     """
     if isinstance(attempts, int):
         outcome = ["none"] * attempts
@@ -495,6 +497,10 @@ def feedback_proportions(records: list[dict[str, Any]], attempts: list[str] | in
                 outcome[r["attempt"]] = "success" if r["answer"] else "failure"
     else:
         outcome = ["none" if o == "intervention" else o for o in attempts]
+    for r in records:
+        if r.get("kind") == "peak" and 0 <= r["attempt"] < len(outcome) \
+                and outcome[r["attempt"]] == "none":
+            outcome[r["attempt"]] = "success" if r["answer"] else "failure"
     n = len(outcome)
     out = {k: np.zeros(n) for k in ("success", "failure", "none")}
     for i in range(n):
