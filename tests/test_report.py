@@ -116,6 +116,34 @@ def test_run_trial_is_strict_and_cumulative() -> None:
     assert t2.stages_passed == 3 and t2.stage_ok == [True, True, True]
 
 
+def test_a_trial_is_a_function_of_its_seed_not_of_the_trials_before_it() -> None:
+    # a sampling planner (latent CEM) over the toy: trial seed 7 run alone, after trial 5,
+    # and after a global-RNG draw must roll out the same steps with the same scores, so two
+    # evaluations of one checkpoint that differ in anything else are paired trial by trial
+    from avid_rl.planners import LatentCEM
+    from avid_rl.runs.components import LatentPlanner
+
+    world, model, clf, _ = make_toy(bias=(0.0, 0.06, 0.0))
+    cfg = AlgorithmConfig(attempt_steps=15, progress=False)
+
+    def planner() -> LatentPlanner:
+        return LatentPlanner(LatentCEM(model, None, action_dim=world.action_dim, horizon=4,
+                                       num_candidates=16, num_elites=4, iterations=2,
+                                       fused=False, seed=3))
+
+    def rollout(t) -> tuple:
+        return t.steps, t.tries, t.first_step, [r["score"] for r in t.trace]
+
+    alone = run_trial(world, model, clf, planner(), cfg, seed=7, record=True)
+    shared = planner()
+    run_trial(world, model, clf, shared, cfg, seed=5)
+    torch.rand(3)
+    after = run_trial(world, model, clf, shared, cfg, seed=7, record=True)
+    assert rollout(after) == rollout(alone)
+    other = run_trial(world, model, clf, planner(), cfg, seed=8, record=True)
+    assert rollout(other) != rollout(alone)  # the seed does reach the planner's draws
+
+
 def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     world, model, clf, planner = make_toy(bias=(0.0, 0.06, 0.0))
     cfg = AlgorithmConfig(attempt_steps=15, explore_steps=6, explore_queries=3, progress=False,

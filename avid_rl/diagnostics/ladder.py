@@ -145,6 +145,9 @@ class SimPlanningPolicy:
     def reset(self) -> None:
         self.planner.reset()
 
+    def reseed(self, seed: int) -> None:
+        self.planner.reseed(seed)
+
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         from avid_rl.diagnostics.sim_cem import predicate_prob
 

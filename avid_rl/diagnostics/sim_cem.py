@@ -31,7 +31,7 @@ import torch
 from mujoco import rollout as mj_rollout
 
 from avid_rl.envs.avid_env import AvidEnv
-from avid_rl.planners.base import check_cem_sizes
+from avid_rl.planners.base import check_cem_sizes, trial_seed
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN, PAD_BELOW_TCP
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
@@ -417,6 +417,7 @@ class SimCEM:
         self.threads = len(os.sched_getaffinity(0)) if threads is None else int(threads)
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
+        self.seed = None if seed is None else int(seed)
         self.rng = np.random.default_rng(seed)
         self._pool: mj_rollout.Rollout | None = None
         self._datas: list[mujoco.MjData] = []
@@ -434,6 +435,11 @@ class SimCEM:
         self._prev_plan = None
         self._cached_action = None
         self._calls = 0
+
+    def reseed(self, seed: int) -> None:
+        """Restart the sampling generator for one evaluation trial (see
+        :func:`avid_rl.planners.base.trial_seed`)."""
+        self.rng = np.random.default_rng(trial_seed(self.seed, seed))
 
     def close(self) -> None:
         """Stop the rollout thread pool."""

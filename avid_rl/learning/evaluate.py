@@ -165,6 +165,8 @@ class StagePolicy(Protocol):
     AVID's is :class:`LatentStagePolicy` (encoder + classifiers + latent planner); the
     diagnostic ladder plugs in others (a planner in the true simulator scored by the
     predicates, privileged classifiers) so that every rung is scored by the same machine.
+    A policy that samples also has ``reseed(seed)``, called at every trial start (see
+    :func:`run_policy_trial`), so that a trial is a function of its seed alone.
     """
 
     def reset(self) -> None:
@@ -196,6 +198,10 @@ class LatentStagePolicy:
     def reset(self) -> None:
         self.planner.reset()
 
+    def reseed(self, seed: int) -> None:
+        if hasattr(self.planner, "reseed"):
+            self.planner.reseed(seed)
+
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         return classifier_prob(self.classifiers, self._latent(pixels, state), stage)
 
@@ -222,7 +228,24 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
     steps and leaves its highest stage only at the end of the trial, so that stage must
     still hold then. An unrecoverable state (no manual interventions at evaluation) ends
     any trial.
+
+    A trial is a function of its seed: the env resets on it, and torch's global generator
+    and the policy's own (its ``reseed``, when it has one) restart from it. Without that a
+    trial's planner draws would depend on how many plans the trials before it made, and two
+    evaluations of one checkpoint that differ only in how they score (another predicate,
+    fewer trials) would not roll out the same trials.
     """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        reseed = getattr(policy, "reseed", None)
+        if reseed is not None:
+            reseed(seed)
+        return _policy_trial(env, policy, cfg, seed, trial, record, max_steps)
+
+
+def _policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int, trial: int,
+                  record: bool, max_steps: int | None) -> TrialResult:
+    """:func:`run_policy_trial`'s body, once the trial's generators are seeded."""
     t0 = time.monotonic()
     S = int(env.num_stages)
     max_tries = cfg.eval.max_tries or cfg.K

@@ -33,6 +33,7 @@ from avid_rl.fitting import fit_minibatches
 from avid_rl.learning.evaluate import TrialResult, evaluate_policy
 from avid_rl.learning.stagewise import AlgorithmConfig, algorithm_config
 from avid_rl.loggers import make_logger
+from avid_rl.planners.base import trial_seed
 from avid_rl.runs.results import (
     DataBudget,
     build_results,
@@ -143,6 +144,11 @@ class ReactiveStagePolicy:
 
     def reset(self) -> None:
         self.policy.reset()
+
+    def reseed(self, seed: int) -> None:
+        reseed = getattr(self.policy, "reseed", None)
+        if reseed is not None:
+            reseed(seed)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         return 0.0
@@ -337,11 +343,14 @@ class NetPolicy:
     """Closed-loop policy from a :class:`ConvPolicyNet`: the mean action (deterministic)."""
 
     def __init__(self, net: ConvPolicyNet, noise_std: float = 0.0, seed: int = 0) -> None:
-        self.net, self.noise_std = net, float(noise_std)
-        self.gen = torch.Generator().manual_seed(int(seed))
+        self.net, self.noise_std, self.seed = net, float(noise_std), int(seed)
+        self.gen = torch.Generator().manual_seed(self.seed)
 
     def reset(self) -> None:
         """No per-episode state."""
+
+    def reseed(self, seed: int) -> None:
+        self.gen.manual_seed(trial_seed(self.seed, seed))
 
     @torch.no_grad()
     def __call__(self, obs: TensorDictBase) -> torch.Tensor:

@@ -183,6 +183,10 @@ class PixelCEM:
         return self.classifiers.log_prob(frames, self.stage).reshape(states.shape[:-1])
 
     @torch.no_grad()
+    def reseed(self, seed: int) -> None:
+        """Restart the sampling generator for one evaluation trial."""
+        self.cem.reseed(seed)
+
     def plan(self, pixels: torch.Tensor, stage: int) -> torch.Tensor:
         """Action sequence [H, 4] towards ``C_stage`` from uint8 ``pixels [H, W, 3]``."""
         self.stage = int(stage)
@@ -204,6 +208,11 @@ class PixelStagePolicy:
     def reset(self) -> None:
         self._plan: torch.Tensor | None = None
         self._plan_t = 0
+
+    def reseed(self, seed: int) -> None:
+        reseed = getattr(self.planner, "reseed", None)
+        if reseed is not None:
+            reseed(seed)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         with torch.no_grad():

@@ -212,6 +212,9 @@ class TCNPolicy:
         self.reward.time = 0
         self.planner.reset()
 
+    def reseed(self, seed: int) -> None:
+        self.planner.reseed(seed)
+
     @torch.no_grad()
     def __call__(self, obs: TensorDictBase) -> torch.Tensor:
         latent = self.model.encode(obs.get(keys.PIXELS).unsqueeze(0))[0]

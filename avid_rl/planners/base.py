@@ -14,6 +14,13 @@ RewardFn = Callable[[torch.Tensor], torch.Tensor]  # latents [..., D] -> rewards
 DoneFn = Callable[[torch.Tensor], torch.Tensor]  # latents [..., D] -> bool [...]
 
 
+def trial_seed(base: int | None, seed: int) -> int:
+    """The seed of one evaluation trial's draws: the trial's seed mixed with the component's
+    configured one (``None``: the trial's alone). Reseeding with it at every trial start makes
+    a trial a function of its seed, not of how long the trials before it planned."""
+    return int(seed) if base is None else (int(base) * 1_000_003 + int(seed)) % 2**63
+
+
 class LatentPlannerBase(TensorDictModuleBase):
     """A TorchRL policy reading ``latent`` (or ``pixels``, encoded first) and writing ``action``.
 
@@ -39,6 +46,12 @@ class LatentPlannerBase(TensorDictModuleBase):
 
     def reset(self, env_ids: torch.Tensor | None = None) -> None:
         """Forget per-episode state (warm starts); ``env_ids`` limits it to some envs."""
+
+    def reseed(self, seed: int) -> None:
+        """Restart the sampling generator for one evaluation trial (:func:`trial_seed`)."""
+        generator = getattr(self, "generator", None)
+        if generator is not None:
+            generator.manual_seed(trial_seed(getattr(self, "seed", None), seed))
 
     def rng_state(self) -> torch.Tensor | None:
         """The sampling generator's state (a checkpoint keeps it: resumed plans match)."""

@@ -144,6 +144,7 @@ class LatentCEM(LatentPlannerBase):
                              "with a Linear/activation dynamics MLP and fused=True)")
         self.matmul_dtype = matmul_dtype
         self.generator = torch.Generator()
+        self.seed = None if seed is None else int(seed)
         if seed is not None:
             self.generator.manual_seed(int(seed))
         self._rollout_fn = torch.compile(self._rollout, dynamic=False) if compile else self._rollout

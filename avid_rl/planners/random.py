@@ -30,6 +30,7 @@ class RandomPlanner(LatentPlannerBase):
         self.reward_fn = reward_fn
         self.horizon, self.action_low, self.action_high = int(horizon), low, high
         self.generator = torch.Generator()
+        self.seed = None if seed is None else int(seed)
         if seed is not None:
             self.generator.manual_seed(int(seed))
 

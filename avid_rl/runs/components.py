@@ -172,6 +172,10 @@ class LatentPlanner:
     def reset(self) -> None:
         self.planner.reset()
 
+    def reseed(self, seed: int) -> None:
+        if hasattr(self.planner, "reseed"):
+            self.planner.reseed(seed)
+
     def rng_state(self) -> torch.Tensor | None:
         return self.planner.rng_state() if hasattr(self.planner, "rng_state") else None
 
