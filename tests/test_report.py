@@ -184,3 +184,33 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     assert again.training["online_images"] == summary["online_images"]
     with pytest.raises(FileNotFoundError, match="checkpoint"):
         evaluate_checkpoint(tmp_path / "missing", world3, model3, clf3, planner3, cfg)
+
+
+def _write_trials(path, rows) -> None:
+    """A trials.csv with the evaluator's columns, rows as (seed, stages_passed, steps)."""
+    path.mkdir(parents=True, exist_ok=True)
+    with (path / "trials.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["trial", "seed", "stages_passed", "stage1", "stage2", "steps"])
+        for i, (seed, passed, steps) in enumerate(rows):
+            w.writerow([i, seed, passed, int(passed >= 1), int(passed >= 2), steps])
+
+
+def test_compare_evaluations_pairs_trials_on_shared_seeds(tmp_path) -> None:
+    from avid_rl.learning.compare import compare_evaluations, format_comparison, mcnemar_exact
+
+    assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(0, 9) == pytest.approx(2 / 2**9)
+    assert mcnemar_exact(3, 3) == 1.0 and mcnemar_exact(5, 1) == mcnemar_exact(1, 5)
+    _write_trials(tmp_path / "a", [(10, 1, 20), (11, 2, 40), (12, 0, 9), (13, 1, 30)])
+    _write_trials(tmp_path / "b", [(11, 1, 35), (12, 0, 9), (13, 2, 50), (14, 2, 50)])
+    c = compare_evaluations(tmp_path / "a", tmp_path / "b" / "trials.csv")
+    assert c.seeds == 3 and c.identical == 1  # seeds 11-13; only 12 rolled out the same
+    s1, s2 = c.stages
+    assert (s1.both, s1.only_a, s1.only_b, s1.neither) == (2, 0, 0, 1)
+    assert (s2.both, s2.only_a, s2.only_b, s2.neither) == (0, 1, 1, 1) and s2.p_value == 1.0
+    assert "| 2 | 1 | 1 | 0 | 1 | 1 | 1 |" in format_comparison(c)
+    with pytest.raises(FileNotFoundError, match="trials.csv"):
+        compare_evaluations(tmp_path / "a", tmp_path / "missing")
+    _write_trials(tmp_path / "c", [(99, 1, 5)])
+    with pytest.raises(ValueError, match="share no trial seed"):
+        compare_evaluations(tmp_path / "a", tmp_path / "c")
