@@ -15,6 +15,7 @@ import sys
 import time
 
 import numpy as np
+from omegaconf import OmegaConf
 from tqdm import tqdm
 
 import avid_rl  # noqa: F401  (MUJOCO_GL, import order)
@@ -23,17 +24,12 @@ from avid_rl.sim.scripted import ScriptedController, run_demo
 
 
 def sim_kwargs(parser: argparse.ArgumentParser, pairs: list[str]) -> dict:
-    """``KEY=VALUE`` strings as task keyword arguments (a number where one parses)."""
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            parser.error(f"--sim takes KEY=VALUE, got {pair!r}")
-        try:
-            out[key] = float(value)
-        except ValueError:
-            out[key] = value
-    return out
+    """``KEY=VALUE`` strings as task keyword arguments, values parsed as a config override's
+    are (numbers, booleans, lists, text)."""
+    bad = [pair for pair in pairs if pair.partition("=")[1] != "=" or pair.startswith("=")]
+    if bad:
+        parser.error(f"--sim takes KEY=VALUE, got {bad[0]!r}")
+    return OmegaConf.to_container(OmegaConf.from_dotlist(pairs))
 
 
 def main() -> None:
