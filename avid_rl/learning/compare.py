@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-TRIALS_CSV = "trials.csv"
+from avid_rl.learning.evaluate import TRIALS_FILE
 
 
 @dataclass(frozen=True)
@@ -65,15 +65,15 @@ def read_trials(path: str | os.PathLike) -> dict[int, dict[str, str]]:
     """An evaluation's ``trials.csv`` (or the folder holding it), rows keyed by trial seed."""
     p = Path(path)
     if p.is_dir():
-        p = p / TRIALS_CSV
+        p = p / TRIALS_FILE
     if not p.is_file():
         raise FileNotFoundError(f"no evaluation trials at {str(p)!r} (an evaluation folder "
-                                f"holds {TRIALS_CSV})")
+                                f"holds {TRIALS_FILE})")
     with p.open(newline="") as f:
         rows = list(csv.DictReader(f))
     missing = {"seed", "stages_passed", "steps"} - set(rows[0] if rows else {})
     if not rows or missing:
-        raise ValueError(f"{str(p)!r} is not an evaluation's {TRIALS_CSV}: "
+        raise ValueError(f"{str(p)!r} is not an evaluation's {TRIALS_FILE}: "
                          f"{'no rows' if not rows else f'no column(s) {sorted(missing)}'}")
     return {int(r["seed"]): r for r in rows}
 

@@ -48,6 +48,7 @@ from avid_rl.learning.stagewise import (
     observed_latent,
     plan_action,
 )
+from avid_rl.planners.base import reseed_if_able
 
 log = logging.getLogger("avid_rl")
 
@@ -66,6 +67,8 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
     return max(0.0, centre - half), min(1.0, centre + half)
 
+
+TRIALS_FILE = "trials.csv"  # one row per trial, written by every evaluation
 
 PROTOCOL_VERSION = 2
 """The evaluation protocol's version, written into every ``results.json``. Bump it when the
@@ -199,8 +202,7 @@ class LatentStagePolicy:
         self.planner.reset()
 
     def reseed(self, seed: int) -> None:
-        if hasattr(self.planner, "reseed"):
-            self.planner.reseed(seed)
+        reseed_if_able(self.planner, seed)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         return classifier_prob(self.classifiers, self._latent(pixels, state), stage)
@@ -237,9 +239,7 @@ def run_policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: 
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        reseed = getattr(policy, "reseed", None)
-        if reseed is not None:
-            reseed(seed)
+        reseed_if_able(policy, seed)
         return _policy_trial(env, policy, cfg, seed, trial, record, max_steps)
 
 
@@ -384,7 +384,7 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                         intervals=[wilson_interval(k, len(trials)) for k in successes],
                         wall_s=time.monotonic() - t0, training=dict(training or {}),
                         settings=dict(settings or {}))
-    result.files["trials_csv"] = str(write_trials_csv(trials, S, out / "trials.csv"))
+    result.files["trials_csv"] = str(write_trials_csv(trials, S, out / TRIALS_FILE))
     result.files["table_md"] = str(write_table(result, out / "table.md", task=task))
     for t in trials:
         if t.frames:

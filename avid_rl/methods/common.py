@@ -33,7 +33,7 @@ from avid_rl.fitting import fit_minibatches
 from avid_rl.learning.evaluate import TrialResult, evaluate_policy
 from avid_rl.learning.stagewise import AlgorithmConfig, algorithm_config
 from avid_rl.loggers import make_logger
-from avid_rl.planners.base import trial_seed
+from avid_rl.planners.base import reseed_if_able, trial_seed
 from avid_rl.runs.results import (
     DataBudget,
     build_results,
@@ -146,9 +146,7 @@ class ReactiveStagePolicy:
         self.policy.reset()
 
     def reseed(self, seed: int) -> None:
-        reseed = getattr(self.policy, "reseed", None)
-        if reseed is not None:
-            reseed(seed)
+        reseed_if_able(self.policy, seed)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         return 0.0

@@ -38,6 +38,7 @@ from avid_rl.methods.common import (
     to_net,
     translate_frames,
 )
+from avid_rl.planners.base import reseed_if_able
 
 
 class PixelDynamics(nn.Module):
@@ -210,9 +211,7 @@ class PixelStagePolicy:
         self._plan_t = 0
 
     def reseed(self, seed: int) -> None:
-        reseed = getattr(self.planner, "reseed", None)
-        if reseed is not None:
-            reseed(seed)
+        reseed_if_able(self.planner, seed)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         with torch.no_grad():

@@ -21,6 +21,13 @@ def trial_seed(base: int | None, seed: int) -> int:
     return int(seed) if base is None else (int(base) * 1_000_003 + int(seed)) % 2**63
 
 
+def reseed_if_able(component: object, seed: int) -> None:
+    """``component.reseed(seed)`` where it has one (a deterministic part has none)."""
+    reseed = getattr(component, "reseed", None)
+    if reseed is not None:
+        reseed(seed)
+
+
 class LatentPlannerBase(TensorDictModuleBase):
     """A TorchRL policy reading ``latent`` (or ``pixels``, encoded first) and writing ``action``.
 

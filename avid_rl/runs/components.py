@@ -25,6 +25,7 @@ from torchrl.envs import Compose, TransformedEnv
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
 from avid_rl.envs.avid_env import AvidEnv, make_env
+from avid_rl.planners.base import reseed_if_able
 
 RewardFn = Callable[[torch.Tensor], torch.Tensor]
 # Everything MuJoCo integrates, including mocap targets and equality switches.
@@ -173,8 +174,7 @@ class LatentPlanner:
         self.planner.reset()
 
     def reseed(self, seed: int) -> None:
-        if hasattr(self.planner, "reseed"):
-            self.planner.reseed(seed)
+        reseed_if_able(self.planner, seed)
 
     def rng_state(self) -> torch.Tensor | None:
         return self.planner.rng_state() if hasattr(self.planner, "rng_state") else None

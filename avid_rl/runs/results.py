@@ -20,6 +20,7 @@ from avid_rl.data.storage import check_writable
 from avid_rl.files import atomic_write_text
 from avid_rl.learning.evaluate import (
     PROTOCOL_VERSION,
+    TRIALS_FILE,
     TrialResult,
     reached_counts,
     wilson_interval,
@@ -27,7 +28,6 @@ from avid_rl.learning.evaluate import (
 )
 
 RESULTS_FILE = "results.json"
-TRIALS_FILE = "trials.csv"
 ASSUMPTION_KEYS = ("stage_aware", "human_obs", "robot_obs", "robot_actions")
 
 
