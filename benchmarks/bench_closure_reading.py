@@ -7,6 +7,10 @@ random frames of the collect cache and reports, per closure band of the *real* g
 beside the cup), the latent's closure coordinate (median and 10th-90th percentiles) and
 C_goal's success head (median, share above alpha), then sweeps the closure coordinate of
 the stage's instruction positives, all else fixed, to show what C_goal asks of the fingers.
+With ``--runs`` the frames are the robot's own online frames of finished runs instead, and
+the bands are those of a handle (cup retrieval's stage 1): held with the bar between the
+pads, held as a hook (fingers closed on each other), and the closed and the open near
+misses within 5 cm of it.
 The simulator's state only sorts the frames into bands: a diagnostic, never AVID's reward.
 Runs on the cached phases (about 20 s once they exist); without overrides it takes the
 oracle translator and that world model. Run:
@@ -14,6 +18,8 @@ oracle translator and that world model. Run:
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_closure_reading.py -- \\
         translator=oracle world_model.build.proprio_dim=4 world_model.build.proprio_head=latent \\
         world_model.train.proprio=10000 <classifier overrides>
+    MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_closure_reading.py \\
+        --runs <run> [<run> ...] -- preset=long task=cup_retrieval <that run's overrides>
 """
 
 from __future__ import annotations
@@ -52,9 +58,24 @@ def bands(state) -> dict[str, np.ndarray]:
     return out
 
 
+def handle_bands(frames: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
+    """Masks of online frames at a handle, by stage 1's predicate and the real closure."""
+    from bench_handle_ceiling import HOOK  # this folder is on sys.path when run as a script
+
+    held, grip = frames["held"].numpy(), frames["closure"].numpy()
+    near = frames["dist"].numpy() < 0.05
+    return {"held, bar between the pads": held & (grip <= HOOK),
+            "held, hook": held & (grip > HOOK),
+            "near miss, closed": ~held & near & (grip > HOOK),
+            "near miss, open": ~held & near & (grip < 0.3),
+            "open": grip < 0.3, "closed on nothing": ~held & (grip > HOOK)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--goal", type=int, default=1)
+    parser.add_argument("--runs", nargs="+", default=None,
+                        help="read these runs' online frames at the handle, not random data")
     parser.add_argument("overrides", nargs="*", help="main-job overrides (after --)")
     args = parser.parse_args()
     print("command:", " ".join([".venv/bin/python", *sys.argv]), flush=True)
@@ -76,21 +97,29 @@ def main() -> None:
     configure_threads(cfg.get("threads"))
     t0 = time.monotonic()
     summary, _, wm, clf = trained_components(cfg)
-    frames, _ = load_frames(summary["data"]["robot_random"]["path"])
+    random_frames, _ = load_frames(summary["data"]["robot_random"]["path"])
+    random_grip = random_frames["state"]["grip"][:, 0].numpy()
+    if args.runs:
+        from bench_handle_ceiling import online_frames
+
+        frames = online_frames(args.runs)
+        pixels, grip, masks = frames["pixels"], frames["closure"].numpy(), handle_bands(frames)
+    else:
+        frames, grip = random_frames, random_grip
+        pixels, masks = frames["pixels"], bands(frames["state"])
     with torch.no_grad():
-        z = torch.cat([wm.encode(frames["pixels"][i:i + 512])[0]
-                       for i in range(0, frames.shape[0], 512)])
+        z = torch.cat([wm.encode(pixels[i:i + 512])[0] for i in range(0, len(pixels), 512)])
         success = clf.prob(z, args.goal).numpy()
     closure = z[:, CLOSURE].numpy()
     alpha = float(cfg.algorithm.alpha)
-    grip = frames["state"]["grip"][:, 0].numpy()
-    # what the coordinate is trained towards: the reading standardised over the frames
-    target = (grip - grip.mean()) / grip.std()
+    # what the coordinate is trained towards: the reading standardised over the random data
+    target = (grip - random_grip.mean()) / random_grip.std()
     rows = {}
-    for name, mask in bands(frames["state"]).items():
+    for name, mask in masks.items():
         if not mask.any():
             continue
         rows[name] = {"frames": int(mask.sum()),
+                      "closure_median": round(float(np.median(grip[mask])), 2),
                       "target_median": round(float(np.median(target[mask])), 2),
                       "latent_closure_median": round(float(np.median(closure[mask])), 2),
                       "latent_closure_p10_p90": [round(float(np.percentile(closure[mask], q)), 2)
@@ -106,7 +135,7 @@ def main() -> None:
             moved = zp.clone()
             moved[:, CLOSURE] = v
             sweep[str(v)] = round(float(clf.prob(moved, args.goal).mean()), 3)
-    out = {"overrides": args.overrides, "goal": args.goal, "alpha": alpha,
+    out = {"overrides": args.overrides, "runs": args.runs, "goal": args.goal, "alpha": alpha,
            "corr_latent_closure_vs_grip": round(float(np.corrcoef(closure, grip)[0, 1]), 3),
            "bands": rows,
            "instruction_positives_latent_closure": [round(float(x), 2) for x in zp[:, CLOSURE]],

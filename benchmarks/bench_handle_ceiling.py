@@ -2,7 +2,7 @@
 it? The ceiling per camera, and on the robot's own online frames.
 
 Run: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_handle_ceiling.py
-     [--episodes 300] [--steps 1500] [--cameras lab zoom pitch30] [--handle-grasp between]
+     [--episodes 300] [--steps 1500] [--cameras lab mid22 zoom pitch30] [--handle-grasp between]
      [--train-runs DIR.. --test-runs DIR.. [--labels 0 10 40 160] -- HYDRA_OVERRIDES]
 
 AVID stops a stage when C_i passes alpha on what the camera shows, so a grasp that no
@@ -18,8 +18,10 @@ AVID's reward):
   latent comes from) is trained supervised on 80 % of the episodes to predict held (batches:
   half held, a quarter near misses, a quarter other frames) and scored on the rest: ROC AUC
   held vs near miss, recall and near-miss false-positive rate at p = 0.5. Cameras: the
-  lab's framing, the same aimed at the handle with an 18 deg lens, and the lab's swung to
-  30 deg down (``task.sim.camera_*`` probes, docs/sim.md).
+  lab's framing, the same aimed at the handle with an 18 deg lens (``zoom``) or between the
+  two with a 22 deg lens (``mid22``), and the lab's swung to 30 deg down
+  (``task.sim.camera_*`` probes, docs/sim.md; ``bench_framing_coverage.py`` says what each
+  keeps in view).
 * **On finished runs** (``--train-runs`` / ``--test-runs``: main-job run folders of the
   overrides' config; their online frames): the same supervised ceiling on the robot's own
   frames, from pixels (the conv encoder) and from the latent of the overrides' world model
@@ -31,7 +33,8 @@ AVID's reward):
   head when ``classifier_restart``). The loop's own answers come at C_1's peaks instead of
   at random, so this is what labels buy, not what the loop does with them.
 
-Figures: docs/diagnose.md, "Cup retrieval: what a classifier can see at the handle".
+Figures: docs/diagnose.md, "Cup retrieval: what a classifier can see at the handle" and
+"Cup retrieval: the grasp in pixels, and a camera nearer the handle".
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ OFFSET_SHARE = 0.7  # ... in this share of the episodes
 CAMERAS = {
     "lab": {},
     "zoom": {"camera_target": [-0.2, 0.03, 0.08], "camera_fovy": 18.0},
+    # between the two: the scripted demos' tcp stays in view (99 % of frames)
+    "mid22": {"camera_target": [-0.13, 0.05, 0.09], "camera_fovy": 22.0},
     "pitch30": {"camera_pitch": 30.0},
 }
 STRICT_FPR = 0.05
