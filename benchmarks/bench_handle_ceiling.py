@@ -3,6 +3,7 @@ it? The ceiling per camera, and on the robot's own online frames.
 
 Run: MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_handle_ceiling.py
      [--episodes 300] [--steps 1500] [--cameras lab mid22 zoom pitch30] [--handle-grasp between]
+     [--sim KEY=VALUE ..]  (more task keyword arguments, e.g. handle_rgba=[0.1,0.8,0.2])
      [--train-runs DIR.. --test-runs DIR.. [--labels 0 10 40 160] -- HYDRA_OVERRIDES]
 
 AVID stops a stage when C_i passes alpha on what the camera shows, so a grasp that no
@@ -47,6 +48,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from bench_scripted_success import sim_kwargs  # this folder is on sys.path as a script
 
 import avid_rl  # noqa: F401  (torch before dm_control)
 
@@ -58,7 +60,8 @@ OFFSET_SHARE = 0.7  # ... in this share of the episodes
 CAMERAS = {
     "lab": {},
     "zoom": {"camera_target": [-0.2, 0.03, 0.08], "camera_fovy": 18.0},
-    # between the two: the scripted demos' tcp stays in view (99 % of frames)
+    # between the two: the scripted demos' tcp in view in 96 % of their frames, the random
+    # data's in 45 % (bench_framing_coverage.py)
     "mid22": {"camera_target": [-0.13, 0.05, 0.09], "camera_fovy": 22.0},
     "pitch30": {"camera_pitch": 30.0},
 }
@@ -290,7 +293,7 @@ def per_camera(args: argparse.Namespace) -> dict:
     out = {}
     for cam in args.cameras:
         t0 = time.time()
-        sim = {**CAMERAS[cam], "handle_grasp": args.handle_grasp}
+        sim = {**CAMERAS[cam], "handle_grasp": args.handle_grasp, **args.sim}
         data = handle_approaches(sim, args.episodes, args.seed)
         train = data["episode"] < int(0.8 * args.episodes)
         near = near_misses(data)
@@ -302,6 +305,7 @@ def per_camera(args: argparse.Namespace) -> dict:
                     "exact_grasps": hook_share(data, ~data["offset"]),
                     "offset_grasps": hook_share(data, data["offset"])}
         suffix = "" if args.handle_grasp == "contact" else f"_{args.handle_grasp}"
+        suffix += "".join(f"_{key}" for key in args.sim)
         picture(data, Path(args.png_dir) / f"handle_ceiling_{cam}{suffix}.png")
         print(f"camera {cam}: {json.dumps(out[cam])}", flush=True)
     return out
@@ -380,12 +384,16 @@ def main() -> None:
     p.add_argument("--handle-grasp", default="contact", choices=("contact", "between"),
                    help="stage 1's predicate for the per-camera part (task.sim.handle_grasp): "
                         "with between, hooks are near misses")
+    p.add_argument("--sim", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="more task keyword arguments for the per-camera part, e.g. "
+                        "handle_rgba=[0.1,0.8,0.2] (task.sim.KEY=VALUE)")
     p.add_argument("--png-dir", default="outputs/bench")
     p.add_argument("--train-runs", nargs="*", default=[])
     p.add_argument("--test-runs", nargs="*", default=[])
     p.add_argument("--labels", type=int, nargs="*", default=[0, 10, 40, 160])
     p.add_argument("overrides", nargs="*", help="with --train-runs: the runs' Hydra overrides")
     args = p.parse_args()
+    args.sim = sim_kwargs(p, args.sim)
     if bool(args.train_runs) != bool(args.test_runs):
         p.error("--train-runs and --test-runs go together")
     result = {"per_camera": per_camera(args) if args.cameras else {}}

@@ -109,6 +109,25 @@ def test_handle_grasp_between_refuses_a_hook_and_keeps_the_demo_grasp():
     assert stages[-1] == env.task.num_stages
 
 
+def test_handle_rgba_colours_the_bar_in_the_frame_and_refuses_a_bad_colour():
+    """``task.sim.handle_rgba`` paints the graspable bar (what the camera shows at the bar's
+    projection changes to that colour) in both embodiments' labs; a bad value is named."""
+    with pytest.raises(ValueError, match="handle_rgba must be 3 or 4 numbers"):
+        make_composer_env("cup_retrieval", "robot", random_state=0, handle_rgba=[0, 2, 0])
+    for embodiment in ("robot", "human"):
+        frames = {}
+        for name, rgba in (("metal", None), ("green", [0.1, 0.8, 0.2])):
+            env = make_composer_env("cup_retrieval", embodiment, random_state=0,
+                                    handle_rgba=rgba)
+            pixels = env.reset().observation["pixels"].astype(float)
+            handle = env.task.privileged_state(env.physics)["handle_pos"]
+            u, v = project_points(env.physics, env.task.root_entity.camera,
+                                  handle[None] + [[0, 0, -0.01]], 64)[0].astype(int)
+            frames[name] = pixels[v, u]
+        green, metal = frames["green"], frames["metal"]
+        assert green[1] - green[0] > 60 and abs(metal[1] - metal[0]) < 30, (green, metal)
+
+
 def test_pressed_final_stage_robot():
     env = env_for("coffee", "robot", final_stage="pressed")
     _, _, stages = run_demo(env, ScriptedController("coffee", "robot", rng=0), 150)

@@ -42,6 +42,7 @@ def _cfg(tmp: Path, *overrides: str):
     (["+task.sim.camera_pitch=90"], "camera_pitch"),
     (["+task.sim.camera_fovy=2"], "camera_fovy"),
     (["+task.sim.camera_target=[0,0]"], "camera_target"),
+    (["task=cup_retrieval", "+task.sim.handle_rgba=[0,2,0]"], "handle_rgba"),
     (["oracle=keyboard"], "terminal"),  # pytest's stdin is not a terminal
     (["job=teleport"], "teleport"),
     (["algorithm.eval.planner.action_repeat=0"], "algorithm.eval.planner"),

@@ -8,6 +8,8 @@ the frame (``set_pose``) for per-episode jitter. Colours are chosen to stay dist
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from dm_control import composer, mjcf
 
@@ -158,8 +160,10 @@ class DrawerCabinet(composer.Entity):
     DRAWER_FLOOR = 0.02  # world z of the drawer floor's top surface (cabinet frame)
     HANDLE_OFFSET = 0.04  # handle bar in front of the drawer face
     HANDLE_Z = 0.07
+    HANDLE_HALF_LENGTH = 0.026  # the vertical bar's half length
+    METAL = (0.8, 0.8, 0.85, 1.0)
 
-    def _build(self) -> None:
+    def _build(self, handle_rgba: Sequence[float] = METAL) -> None:
         root = mjcf.RootElement(model="drawer_cabinet")
         self._mjcf_root = root
         hx, hy, top = self.HALF_X, self.HALF_Y, self.TOP_Z
@@ -198,12 +202,13 @@ class DrawerCabinet(composer.Entity):
         face_half = (top - 0.013 - 0.013) / 2
         drawer.add("geom", name="d_face", type="box", size=[hx - 0.012, 0.006, face_half],
                    pos=[0, face_y, 0.013 + face_half], rgba=light, mass=0.1, **SOLID)
-        metal = [0.8, 0.8, 0.85, 1]
+        metal = list(self.METAL)  # the posts stay metal whatever colour the bar is
         hy_bar = face_y - 0.006 - self.HANDLE_OFFSET
         self._handle = drawer.add(
-            "geom", name="handle_bar", type="cylinder", size=[HANDLE_RADIUS, 0.026],
-            pos=[0, hy_bar, self.HANDLE_Z], rgba=metal, mass=0.02, friction=[1.5, 0.01, 0.001],
-            condim=4, **SOLID)
+            "geom", name="handle_bar", type="cylinder",
+            size=[HANDLE_RADIUS, self.HANDLE_HALF_LENGTH],
+            pos=[0, hy_bar, self.HANDLE_Z], rgba=list(handle_rgba), mass=0.02,
+            friction=[1.5, 0.01, 0.001], condim=4, **SOLID)
         for i, z in enumerate((self.HANDLE_Z - 0.02, self.HANDLE_Z + 0.02)):
             drawer.add("geom", name=f"handle_post{i}", type="capsule", size=[0.005],
                        fromto=[0, hy_bar, z, 0, face_y - 0.006, z], rgba=metal, mass=0.005,

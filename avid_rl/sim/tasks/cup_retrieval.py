@@ -3,10 +3,24 @@ the cup, put it on top of the cabinet."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from avid_rl.sim.props import CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.tasks.base import CABINET_POS, LIFT_HEIGHT, AvidTask
+
+
+def _rgba(value: Sequence[float]) -> tuple[float, ...]:
+    """``task.sim.handle_rgba``: 3 or 4 numbers in [0, 1] (alpha 1 when left out)."""
+    try:
+        rgba = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        rgba = ()
+    if len(rgba) not in (3, 4) or not all(0.0 <= v <= 1.0 for v in rgba):
+        raise ValueError(f"handle_rgba must be 3 or 4 numbers in [0, 1] (r, g, b[, a]), "
+                         f"got {value!r}")
+    return rgba if len(rgba) == 4 else (*rgba, 1.0)
 
 
 class CupRetrievalTask(AvidTask):
@@ -22,7 +36,8 @@ class CupRetrievalTask(AvidTask):
     HANDLE_GRASPS = ("contact", "between")
 
     def __init__(self, *args, drawer_open_distance: float = 0.12,
-                 handle_grasp: str = "contact", **kwargs) -> None:
+                 handle_grasp: str = "contact", handle_rgba: Sequence[float] | None = None,
+                 **kwargs) -> None:
         if not 0 < drawer_open_distance < DrawerCabinet.MAX_OPEN:
             raise ValueError(f"drawer_open_distance must be in (0, {DrawerCabinet.MAX_OPEN}), "
                              f"got {drawer_open_distance}")
@@ -33,10 +48,13 @@ class CupRetrievalTask(AvidTask):
         # stage 1's predicate: both pads on the bar ("contact", a hook counts), or also the
         # bar between the pads ("between", the demos' grasp)
         self.handle_between = handle_grasp == "between"
+        # the bar's colour (None: metal, as every figure before the option was measured):
+        # a probe of how well a 64x64 frame shows the bar between the pads
+        self.handle_rgba = DrawerCabinet.METAL if handle_rgba is None else _rgba(handle_rgba)
         super().__init__(*args, **kwargs)
 
     def _build_props(self) -> None:
-        self.cabinet = DrawerCabinet()
+        self.cabinet = DrawerCabinet(handle_rgba=self.handle_rgba)
         self._arena.attach(self.cabinet)
 
     def _place_props(self, physics, random_state) -> None:
