@@ -142,8 +142,10 @@ def run_avid(cfg: DictConfig) -> dict[str, Any]:
     held = wm["held_out"]
     extra = {"instruction images": instr["figure"], "translator": cfg.translator.name,
              "world model (held out)": f"reconstruction PSNR {held['recon_psnr']:.1f} dB; "
-             f"{held['k']}-step prediction MSE {held['pred_latent_mse']:.3g} (latent), "
-             f"{held['pred_pixel_mse']:.3g} (pixels)"}
+             f"{held['k']}-step prediction MSE {held['pred_latent_mse']:.3g} (latent"
+             + (f", {held['pred_latent_rel']:.2f} of the latent variance"
+                if "pred_latent_rel" in held else "")  # phases cached before it was reported
+             + f"), {held['pred_pixel_mse']:.3g} (pixels)"}
     report = write_report(run_dir, result, task=cfg.task.name, extra=extra, config=to_plain(cfg))
     write_results(cfg, run_dir, result, data, training)
     log.info("AVID on %s: per-stage success %s", cfg.task.name,

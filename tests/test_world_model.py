@@ -284,14 +284,33 @@ def test_evaluate_and_command(squares, tmp_path: Path) -> None:
     res = evaluate_world_model(m, squares, k=3)
     for key in ("recon_mse", "pred_latent_mse", "pred_pixel_mse", "pred_pixel_mse_3"):
         assert key in res and res[key] >= 0
+    # the planning figure: open-loop error in units of the latent's own spread
+    assert res["latent_variance"] > 0
+    for j in (1, 2, 3):
+        assert res[f"pred_latent_rel_{j}"] == pytest.approx(
+            res[f"pred_latent_mse_{j}"] / res["latent_variance"])
+    assert res["pred_latent_rel"] == res["pred_latent_rel_3"]
     save_frames(tmp_path / "held", squares.frames, {"kind": "test"})
     evaluate_command(str(tmp_path / "wm" / "world_model.pt"), str(tmp_path / "held"), k=3,
                      out=str(tmp_path / "ev"))
     js = json.loads((tmp_path / "ev" / "world_model_eval.json").read_text())
     assert js["k"] == 3 and js["windows"] > 0
-    assert len((tmp_path / "ev" / "world_model_eval.csv").read_text().splitlines()) == 4
+    rows = (tmp_path / "ev" / "world_model_eval.csv").read_text().splitlines()
+    assert len(rows) == 4 and "pred_latent_rel" in rows[0]
     with pytest.raises(ValueError, match="frames"):
         evaluate_world_model(m, squares, k=40)
+
+
+def test_world_model_held_out_episodes_are_never_trained_on() -> None:
+    """One split for every held-out world-model figure (phase, ladder, benchmarks)."""
+    from avid_rl.runs.phases import world_model_split
+
+    data = moving_square_dataset(num_episodes=25, length=4, image_size=16, seed=0)
+    train, held = world_model_split(data)
+    train_eps = set(train.frames.get(keys.EPISODE).tolist())
+    held_eps = set(held.frames.get(keys.EPISODE).tolist())
+    assert held_eps == {9, 19} and not train_eps & held_eps
+    assert len(train) + len(held) == len(data)
 
 
 def test_classifiers_separate_two_clusters(tmp_path: Path) -> None:

@@ -184,21 +184,23 @@ def rung_sim_planning(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str,
                             f"{plan_s:.3f} s each"}
 
 
-def world_model_error(model: torch.nn.Module, held: Any, horizon: int) -> dict[str, float]:
-    """Open-loop latent prediction error relative to the latent variance at k = 1, 3, H."""
+def world_model_error(model: torch.nn.Module, data: dict[str, Any], horizon: int
+                      ) -> dict[str, float]:
+    """Open-loop latent prediction error relative to the latent variance at k = 1, 3, H.
+
+    On the episodes of the random robot data the world model did not train on
+    (:func:`avid_rl.runs.phases.world_model_split`), not the privileged classifiers' split.
+    """
     from avid_rl.data.storage import FrameDataset
+    from avid_rl.runs.phases import world_model_split
     from avid_rl.world_model.evaluate import evaluate_world_model
 
-    held_ds = FrameDataset(held)
-    k = min(int(horizon), int(held.get(keys.STEP).max()))
-    ev = evaluate_world_model(model, held_ds, k=k)
-    with torch.no_grad():
-        model.eval()
-        latents = torch.cat([model.encode(p)[0] for p in held.get(keys.PIXELS).split(256)])
-    variance = float(latents.var(0).mean())
-    out = {"latent_variance": variance, "k": k}
+    _, held = world_model_split(FrameDataset.load(data["robot_random"]["path"]))
+    k = min(int(horizon), int(held.frames.get(keys.STEP).max()))
+    ev = evaluate_world_model(model, held, k=k)
+    out = {"latent_variance": ev["latent_variance"], "k": k}
     for j in sorted({1, min(3, k), k}):
-        out[f"rel_err_{j}"] = float(ev[f"pred_latent_mse_{j}"]) / max(variance, 1e-12)
+        out[f"rel_err_{j}"] = ev[f"pred_latent_rel_{j}"]
     return out
 
 
@@ -245,7 +247,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
     alpha = float(cfg.algorithm.alpha)
     pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
-    wm_err = world_model_error(world_model, held[0], int(cfg.planner.horizon))
+    wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
     env = _eval_env(cfg)
     policy = LatentStagePolicy(model, clf, build_planner(cfg, world_model), env.action_dim)
     result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out, task=cfg.task.name,

@@ -280,8 +280,16 @@ def load_instructions(summary: dict[str, Any]) -> dict[int, torch.Tensor]:
     return {int(k): v for k, v in images.items()}
 
 
-def _split_episodes(ds: FrameDataset, every: int = 10) -> tuple[FrameDataset, FrameDataset]:
-    """Hold out every ``every``-th episode (for evaluation only)."""
+WORLD_MODEL_HELD_OUT_EVERY = 10  # the world model never trains on episodes 9, 19, 29, ...
+
+
+def world_model_split(ds: FrameDataset, every: int = WORLD_MODEL_HELD_OUT_EVERY
+                      ) -> tuple[FrameDataset, FrameDataset]:
+    """(train, held out) of the random robot data: every ``every``-th episode is held out.
+
+    The one rule for the world model's held-out figures: anything that scores the world
+    model "held out" (the phase's evaluation, the ladder's rung 2, benchmarks) uses it.
+    """
     episode = ds.frames.get(keys.EPISODE)
     held = (episode % every) == every - 1
     if not held.any() or held.all():
@@ -298,7 +306,7 @@ def world_model_phase(cfg: DictConfig, data: dict[str, Any]) -> dict[str, Any]:
     phase = Phase(cfg, "world_model")
 
     def run(out: Path) -> dict[str, Any]:
-        train, held = _split_episodes(load_dataset(data, "robot_random"))
+        train, held = world_model_split(load_dataset(data, "robot_random"))
         model = build_world_model(cfg)
         metrics = train_world_model(model, train, to_plain(cfg.world_model.train), out,
                                     logger=make_logger(cfg.get("logger"), "world_model", out))

@@ -7,8 +7,13 @@
 - ``pred_latent_mse_j``: squared error (mean over latent dims) between the latent after j
   predicted transitions from the first frame's encoding and the encoder mean of frame j;
 - ``pred_pixel_mse_j``: pixel MSE of the decoded prediction against frame j;
+- ``pred_latent_rel_j``: ``pred_latent_mse_j`` divided by ``latent_variance`` (the variance
+  of the encoder means over the windows' frames, averaged over latent dims), so 1.0 means no
+  better than guessing the mean latent and the figure does not depend on the latent's scale
+  (the issue's target for planning is <= 0.3 at the planning horizon);
 
-for j = 1..k, plus the ``_k`` values under ``pred_latent_mse`` / ``pred_pixel_mse``.
+for j = 1..k, plus the ``_k`` values under ``pred_latent_mse`` / ``pred_pixel_mse`` /
+``pred_latent_rel``.
 ``main`` is the command (``python -m avid_rl.world_model.evaluate --checkpoint ...
 --data ... --k 8 --out eval/``) that writes it as JSON and CSV.
 """
@@ -57,6 +62,7 @@ def evaluate_world_model(model: WorldModel, held_out: FrameDataset, k: int,
     actions_all = held_out.frames.get(keys.ACTION)
     idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]  # [W, k+1]
     sums = {"recon": 0.0, "lat": torch.zeros(k), "pix": torch.zeros(k)}
+    means: list[torch.Tensor] = []
     n = 0
     for b in range(0, len(starts), batch_size):
         ib = idx[b:b + batch_size]
@@ -64,6 +70,7 @@ def evaluate_world_model(model: WorldModel, held_out: FrameDataset, k: int,
         actions = actions_all[ib.flatten()].reshape(*ib.shape, -1).float()
         target = pixels_to_float(pixels)  # [w, k+1, 3, H, W]
         enc = model.encode(pixels)[0]  # [w, k+1, D]
+        means.append(enc.flatten(0, 1))
         sums["recon"] += float((model.decode(enc).clamp(0, 1) - target).pow(2).mean(
             dim=(1, 2, 3, 4)).sum())
         pred = model.open_loop(pixels[:, 0], actions[:, :-1])  # [w, k+1, D]
@@ -72,13 +79,17 @@ def evaluate_world_model(model: WorldModel, held_out: FrameDataset, k: int,
         sums["pix"] += (img - target[:, 1:]).pow(2).mean(dim=(2, 3, 4)).sum(0)
         n += ib.shape[0]
     recon = sums["recon"] / n
+    variance = max(float(torch.cat(means).var(0).mean()), 1e-12)
     out: dict[str, Any] = {
         "k": k, "windows": n, "recon_mse": recon,
         "recon_psnr": 10 * math.log10(1.0 / max(recon, 1e-12)),
+        "latent_variance": variance,
         "pred_latent_mse": float(sums["lat"][-1] / n), "pred_pixel_mse": float(sums["pix"][-1] / n),
+        "pred_latent_rel": float(sums["lat"][-1] / n) / variance,
     }
     for j in range(k):
         out[f"pred_latent_mse_{j + 1}"] = float(sums["lat"][j] / n)
+        out[f"pred_latent_rel_{j + 1}"] = float(sums["lat"][j] / n) / variance
         out[f"pred_pixel_mse_{j + 1}"] = float(sums["pix"][j] / n)
     return out
 
@@ -91,10 +102,10 @@ def write_evaluation(result: dict[str, Any], out_dir: str | os.PathLike) -> tupl
     cs = out / "world_model_eval.csv"
     with cs.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["step", "pred_latent_mse", "pred_pixel_mse", "recon_mse"])
+        w.writerow(["step", "pred_latent_mse", "pred_latent_rel", "pred_pixel_mse", "recon_mse"])
         for j in range(1, result["k"] + 1):
-            w.writerow([j, result[f"pred_latent_mse_{j}"], result[f"pred_pixel_mse_{j}"],
-                        result["recon_mse"]])
+            w.writerow([j, result[f"pred_latent_mse_{j}"], result[f"pred_latent_rel_{j}"],
+                        result[f"pred_pixel_mse_{j}"], result["recon_mse"]])
     return js, cs
 
 

@@ -1,0 +1,218 @@
+"""How far the world model predicts: open-loop latent error relative to the latent variance.
+
+The issue's planning target is an H-step open-loop latent error of at most 0.3 of the
+latent variance (1.0 = no better than guessing the mean latent). This trains (or reuses,
+from the main job's cache) the world model of each ``--variant`` on the same collected
+data and scores it on the episodes it never trained on
+(:func:`avid_rl.runs.phases.world_model_split`):
+
+- ``rel_k``: open-loop latent error / latent variance after k predicted steps, k = 1..K;
+- ``recon_mse``: pixel error of decode(encode(frame));
+- ``probe R^2``: an MLP from the latent to the tcp position, the cup's xy and the finger
+  closure (privileged quantities, a diagnostic): a variant that lowers ``rel_k`` by
+  forgetting what the planner needs shows here;
+- ``tcp_drift_cm``: the tcp probe read from the open-loop prediction against the true tcp,
+  median distance per step, beside the same probe read from the frame's own encoding: the
+  error in centimetres a plan k steps ahead carries;
+- the training wall time, and where its prediction strips are;
+- ``world_model_error_strips.png``: for two held-out episodes, the true frames and below
+  them each variant's open-loop prediction from the first frame, k steps.
+
+A variant is ``NAME=OVERRIDES`` (space-separated Hydra overrides, empty for the defaults);
+overrides after ``--`` apply to all. Writes ``outputs/bench/world_model_error.{json,png}``.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_world_model_error.py \\
+        --variant elbo= --variant overshoot=world_model.train.overshoot=1 -- task=coffee
+
+(about 8 min per new `quick` world model on 2 cores, seconds for a cached one; figures in
+docs/diagnose.md, "The world model's reach".)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+import avid_rl  # noqa: F401  (torch before dm_control)
+from avid_rl import keys
+
+OUT = Path("outputs/bench")
+STRIP_EPISODES = 2  # held-out episodes in the side-by-side picture
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """``NAME=a=1 b=2`` -> ("NAME", ["a=1", "b=2"])."""
+    name, sep, rest = text.partition("=")
+    if not sep or not name:
+        raise SystemExit(f"--variant must be NAME=OVERRIDES (may be empty), got {text!r}")
+    return name, rest.split()
+
+
+def score(cfg, k: int) -> dict:
+    """Train-or-reuse the world model of ``cfg`` and score it on its held-out episodes."""
+    from bench_latent_probe import fit_probe, probe_r2
+
+    from avid_rl.data.storage import episode_bounds
+    from avid_rl.runs.phases import (
+        collect_phase,
+        load_dataset,
+        world_model_phase,
+        world_model_split,
+    )
+    from avid_rl.runs.phases import encode as encode_means
+    from avid_rl.world_model.evaluate import evaluate_world_model
+    from avid_rl.world_model.train import load_world_model
+
+    _, data = collect_phase(cfg)
+    summary = world_model_phase(cfg, data)
+    model = load_world_model(summary["model"])
+    train, held = world_model_split(load_dataset(data, "robot_random"))
+    ev = evaluate_world_model(model, held, k=k)
+    z_tr = encode_means(model, train.frames.get(keys.PIXELS))
+    z_he = encode_means(model, held.frames.get(keys.PIXELS))
+    probe = {}
+    for name, cols in (("tcp", ("ee_pos", None)), ("cup_xy", ("cup_pos", 2)),
+                       ("closure", ("grip", None))):
+        key, width = cols
+        y_tr = train.frames.get((keys.STATE, key)).float().reshape(len(train), -1)
+        y_he = held.frames.get((keys.STATE, key)).float().reshape(len(held), -1)
+        if width:
+            y_tr, y_he = y_tr[:, :width], y_he[:, :width]
+        probe[name] = probe_r2(z_tr, y_tr, z_he, y_he)
+    tcp_drift = predicted_tcp_error(model, held, fit_probe(
+        z_tr, train.frames.get((keys.STATE, "ee_pos")).float()), k)
+    with torch.no_grad():  # the first STRIP_EPISODES held-out episodes, from their first frame
+        starts = [lo for lo, _ in episode_bounds(held.frames.get(keys.EPISODE))][:STRIP_EPISODES]
+        idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]
+        pixels = held.frames.get(keys.PIXELS)
+        px = pixels[idx.flatten()].reshape(*idx.shape, *pixels.shape[1:])
+        act = held.frames.get(keys.ACTION)[idx.flatten()].reshape(*idx.shape, -1).float()
+        predicted = model.decode_pixels(model.open_loop(px[:, 0], act[:, :-1]))
+    strips = sorted(Path(summary["model"]).parent.glob("predictions_*.png"),
+                    key=lambda p: int(p.stem.split("_")[-1]))
+    return {"rel": [ev[f"pred_latent_rel_{j}"] for j in range(1, k + 1)],
+            "latent_variance": ev["latent_variance"], "recon_mse": ev["recon_mse"],
+            "windows": ev["windows"], "probe_r2": probe, "tcp_drift_cm": tcp_drift,
+            "train_wall_s": summary.get("wall_time_s"), "_true": px, "_predicted": predicted,
+            "prediction_strip": str(strips[-1]) if strips else None}
+
+
+@torch.no_grad()
+def predicted_tcp_error(model, held, tcp_probe, k: int) -> dict[str, list[float]]:
+    """Median distance (cm) between the true tcp at step j and the tcp probe read from the
+    open-loop prediction (``predicted``) or from the frame's own encoding (``encoded``, the
+    probe's floor), over held-out windows of k + 1 frames, j = 1..k, beside how far the tcp
+    really moved (``no_motion``: the error of guessing it stayed): the figure a grasp
+    planned k steps ahead has to beat (a few cm)."""
+    from avid_rl.data.storage import episode_bounds
+
+    starts = [s for lo, hi in episode_bounds(held.frames.get(keys.EPISODE))
+              for s in range(lo, hi - k, k)]
+    idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]
+    pixels = held.frames.get(keys.PIXELS)
+    px = pixels[idx.flatten()].reshape(*idx.shape, *pixels.shape[1:])
+    act = held.frames.get(keys.ACTION)[idx.flatten()].reshape(*idx.shape, -1).float()
+    tcp = held.frames.get((keys.STATE, "ee_pos")).float()[idx]  # [W, k+1, 3]
+    model.eval()
+    pred = model.open_loop(px[:, 0], act[:, :-1])[:, 1:]
+    enc = torch.cat([model.encode(p)[0] for p in px[:, 1:].split(64)])
+    out = {}
+    for name, z in (("predicted", pred), ("encoded", enc)):
+        err = (tcp_probe(z) - tcp[:, 1:]).norm(dim=-1)  # [W, k]
+        out[name] = [round(100 * float(e), 1) for e in err.median(0).values]
+    still = (tcp[:, :1] - tcp[:, 1:]).norm(dim=-1)  # guessing the tcp never moved
+    out["no_motion"] = [round(100 * float(e), 1) for e in still.median(0).values]
+    return out
+
+
+def plot(results: dict, k: int, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    steps = list(range(1, k + 1))
+    for name, r in results.items():
+        ax.plot(steps, r["rel"], marker="o", label=name)
+    ax.axhline(0.3, color="grey", ls="--", lw=1, label="target 0.3")
+    ax.set_xlabel("open-loop steps k")
+    ax.set_ylabel("latent error / latent variance")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title("world model, held-out episodes", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+
+
+def write_strips(results: dict, png: Path, scale: int = 2) -> None:
+    """Per held-out episode: the true frames, then each variant's open-loop prediction."""
+    import imageio.v3 as iio
+    import numpy as np
+
+    first = next(iter(results.values()))
+    rows = []
+    for e in range(first["_true"].shape[0]):
+        rows.append(torch.cat(list(first["_true"][e]), dim=1))
+        rows += [torch.cat(list(r["_predicted"][e]), dim=1) for r in results.values()]
+    grid = torch.cat(rows, dim=0).numpy()
+    iio.imwrite(png, np.kron(grid, np.ones((scale, scale, 1), dtype=np.uint8)))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--variant", action="append", default=None,
+                   help="NAME=OVERRIDES (repeatable; default: the configured world model)")
+    p.add_argument("--k", type=int, default=8, help="open-loop steps (the planning horizon)")
+    p.add_argument("--preset", default="quick")
+    p.add_argument("overrides", nargs="*", help="Hydra overrides for every variant (after --)")
+    args = p.parse_args()
+
+    from hydra import compose, initialize_config_dir
+
+    from avid_rl import config_dir
+    from avid_rl.threads import configure_threads
+
+    variants = [parse_variant(v) for v in (args.variant or ["default="])]
+    results: dict = {}
+    for name, extra in variants:
+        with initialize_config_dir(config_dir(), version_base="1.3"):
+            cfg = compose("config", overrides=[f"preset={args.preset}", *args.overrides, *extra])
+        configure_threads(cfg.get("threads"))
+        t0 = time.monotonic()
+        r = score(cfg, args.k)
+        r.update(overrides=extra, bench_s=round(time.monotonic() - t0, 1))
+        results[name] = r
+        rel = r["rel"]
+        print(f"{name}: rel k=1 {rel[0]:.2f}, k=3 {rel[min(2, args.k - 1)]:.2f}, "
+              f"k={args.k} {rel[-1]:.2f}; recon {r['recon_mse']:.4f}; probe R^2 "
+              f"{ {n: v for n, v in r['probe_r2'].items()} }; tcp read from the prediction "
+              f"{r['tcp_drift_cm']['predicted'][-1]} cm off at k={args.k} (from the frame "
+              f"{r['tcp_drift_cm']['encoded'][-1]}, guessing no motion "
+              f"{r['tcp_drift_cm']['no_motion'][-1]}); trained in "
+              f"{(r['train_wall_s'] or 0) / 60:.1f} min; strips {r['prediction_strip']}",
+              flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    write_strips(results, OUT / "world_model_error_strips.png")
+    for r in results.values():
+        del r["_true"], r["_predicted"]
+    (OUT / "world_model_error.json").write_text(json.dumps(
+        {"preset": args.preset, "overrides": args.overrides, "k": args.k,
+         "results": results}, indent=2))
+    plot(results, args.k, OUT / "world_model_error.png")
+    print(f"wrote {OUT / 'world_model_error.json'}, {OUT / 'world_model_error.png'} and "
+          f"{OUT / 'world_model_error_strips.png'} (per held-out episode: the true frames, then "
+          f"each variant's open-loop prediction, in the order {list(results)})")
+    print("rerun: PYTHONPATH=. .venv/bin/python benchmarks/bench_world_model_error.py "
+          + " ".join(f"--variant '{n}={' '.join(o)}'" for n, o in variants)
+          + (" -- " + " ".join(args.overrides) if args.overrides else ""))
+
+
+if __name__ == "__main__":
+    torch.set_grad_enabled(True)
+    main()
