@@ -82,13 +82,17 @@ def fit_probe(z_train, y_train, steps: int = 2000, seed: int = 0):
     return lambda z: net((z - zm) / zs) * ys + ym
 
 
+def r2_score(pred: torch.Tensor, y: torch.Tensor) -> list[float]:
+    """R^2 of predictions ``pred`` of ``y`` (per output column)."""
+    res = ((pred - y) ** 2).sum(0) / ((y - y.mean(0)) ** 2).sum(0).clamp_min(1e-12)
+    return [round(1.0 - float(r), 3) for r in res]
+
+
 def probe_r2(z_train, y_train, z_held, y_held, steps: int = 2000, seed: int = 0) -> list[float]:
     """Held-out R^2 of an MLP probe latent -> y (per output column)."""
     probe = fit_probe(z_train, y_train, steps, seed)
     with torch.no_grad():
-        pred = probe(z_held)
-    res = ((pred - y_held) ** 2).sum(0) / ((y_held - y_held.mean(0)) ** 2).sum(0).clamp_min(1e-12)
-    return [round(1.0 - float(r), 3) for r in res]
+        return r2_score(probe(z_held), y_held)
 
 
 def goal_point(state: dict, name: str) -> torch.Tensor:

@@ -39,6 +39,7 @@ import torch
 
 import avid_rl  # noqa: F401  (torch before dm_control)
 from avid_rl import keys
+from avid_rl.data.storage import episode_bounds
 
 OUT = Path("outputs/bench")
 STRIP_EPISODES = 2  # held-out episodes in the side-by-side picture
@@ -52,11 +53,23 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name, rest.split()
 
 
-def score(cfg, k: int) -> dict:
-    """Train-or-reuse the world model of ``cfg`` and score it on its held-out episodes."""
-    from bench_latent_probe import fit_probe, probe_r2
+def windows(held, starts: list[int], k: int):
+    """Frame indices ``[W, k+1]``, pixels and actions of the windows starting at ``starts``."""
+    idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]
+    pixels = held.frames.get(keys.PIXELS)
+    px = pixels[idx.flatten()].reshape(*idx.shape, *pixels.shape[1:])
+    act = held.frames.get(keys.ACTION)[idx.flatten()].reshape(*idx.shape, -1).float()
+    return idx, px, act
 
-    from avid_rl.data.storage import episode_bounds
+
+def score(cfg, k: int) -> tuple[dict, tuple[torch.Tensor, torch.Tensor]]:
+    """Train-or-reuse the world model of ``cfg`` and score it on its held-out episodes.
+
+    Returns the figures and (true frames, decoded open-loop prediction) of the first
+    STRIP_EPISODES held-out episodes, from their first frame, for the picture.
+    """
+    from bench_latent_probe import fit_probe, probe_r2, r2_score
+
     from avid_rl.runs.phases import (
         collect_phase,
         load_dataset,
@@ -74,31 +87,30 @@ def score(cfg, k: int) -> dict:
     ev = evaluate_world_model(model, held, k=k)
     z_tr = encode_means(model, train.frames.get(keys.PIXELS))
     z_he = encode_means(model, held.frames.get(keys.PIXELS))
-    probe = {}
-    for name, cols in (("tcp", ("ee_pos", None)), ("cup_xy", ("cup_pos", 2)),
-                       ("closure", ("grip", None))):
-        key, width = cols
-        y_tr = train.frames.get((keys.STATE, key)).float().reshape(len(train), -1)
-        y_he = held.frames.get((keys.STATE, key)).float().reshape(len(held), -1)
-        if width:
-            y_tr, y_he = y_tr[:, :width], y_he[:, :width]
-        probe[name] = probe_r2(z_tr, y_tr, z_he, y_he)
-    tcp_drift = predicted_tcp_error(model, held, fit_probe(
-        z_tr, train.frames.get((keys.STATE, "ee_pos")).float()), k)
-    with torch.no_grad():  # the first STRIP_EPISODES held-out episodes, from their first frame
-        starts = [lo for lo, _ in episode_bounds(held.frames.get(keys.EPISODE))][:STRIP_EPISODES]
-        idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]
-        pixels = held.frames.get(keys.PIXELS)
-        px = pixels[idx.flatten()].reshape(*idx.shape, *pixels.shape[1:])
-        act = held.frames.get(keys.ACTION)[idx.flatten()].reshape(*idx.shape, -1).float()
+
+    def readings(ds, key: str, width: int | None = None) -> torch.Tensor:
+        y = ds.frames.get((keys.STATE, key)).float().reshape(len(ds), -1)
+        return y[:, :width] if width else y
+
+    tcp_probe = fit_probe(z_tr, readings(train, "ee_pos"))  # used twice: R^2 and drift
+    with torch.no_grad():
+        probe = {"tcp": r2_score(tcp_probe(z_he), readings(held, "ee_pos"))}
+    probe["cup_xy"] = probe_r2(z_tr, readings(train, "cup_pos", 2), z_he,
+                               readings(held, "cup_pos", 2))
+    probe["closure"] = probe_r2(z_tr, readings(train, "grip"), z_he, readings(held, "grip"))
+    tcp_drift = predicted_tcp_error(model, held, tcp_probe, k)
+    firsts = [lo for lo, _ in episode_bounds(held.frames.get(keys.EPISODE))][:STRIP_EPISODES]
+    _, px, act = windows(held, firsts, k)
+    with torch.no_grad():
         predicted = model.decode_pixels(model.open_loop(px[:, 0], act[:, :-1]))
     strips = sorted(Path(summary["model"]).parent.glob("predictions_*.png"),
                     key=lambda p: int(p.stem.split("_")[-1]))
-    return {"rel": [ev[f"pred_latent_rel_{j}"] for j in range(1, k + 1)],
-            "latent_variance": ev["latent_variance"], "recon_mse": ev["recon_mse"],
-            "windows": ev["windows"], "probe_r2": probe, "tcp_drift_cm": tcp_drift,
-            "train_wall_s": summary.get("wall_time_s"), "_true": px, "_predicted": predicted,
-            "prediction_strip": str(strips[-1]) if strips else None}
+    return ({"rel": [ev[f"pred_latent_rel_{j}"] for j in range(1, k + 1)],
+             "latent_variance": ev["latent_variance"], "recon_mse": ev["recon_mse"],
+             "windows": ev["windows"], "probe_r2": probe, "tcp_drift_cm": tcp_drift,
+             "train_wall_s": summary.get("wall_time_s"),
+             "prediction_strip": str(strips[-1]) if strips else None},
+            (px, predicted))
 
 
 @torch.no_grad()
@@ -108,14 +120,9 @@ def predicted_tcp_error(model, held, tcp_probe, k: int) -> dict[str, list[float]
     probe's floor), over held-out windows of k + 1 frames, j = 1..k, beside how far the tcp
     really moved (``no_motion``: the error of guessing it stayed): the figure a grasp
     planned k steps ahead has to beat (a few cm)."""
-    from avid_rl.data.storage import episode_bounds
-
     starts = [s for lo, hi in episode_bounds(held.frames.get(keys.EPISODE))
               for s in range(lo, hi - k, k)]
-    idx = torch.tensor(starts)[:, None] + torch.arange(k + 1)[None]
-    pixels = held.frames.get(keys.PIXELS)
-    px = pixels[idx.flatten()].reshape(*idx.shape, *pixels.shape[1:])
-    act = held.frames.get(keys.ACTION)[idx.flatten()].reshape(*idx.shape, -1).float()
+    idx, px, act = windows(held, starts, k)
     tcp = held.frames.get((keys.STATE, "ee_pos")).float()[idx]  # [W, k+1, 3]
     model.eval()
     pred = model.open_loop(px[:, 0], act[:, :-1])[:, 1:]
@@ -150,16 +157,16 @@ def plot(results: dict, k: int, png: Path) -> None:
     plt.close(fig)
 
 
-def write_strips(results: dict, png: Path, scale: int = 2) -> None:
+def write_strips(pictures: dict, png: Path, scale: int = 2) -> None:
     """Per held-out episode: the true frames, then each variant's open-loop prediction."""
     import imageio.v3 as iio
     import numpy as np
 
-    first = next(iter(results.values()))
+    true = next(iter(pictures.values()))[0]  # the same frames for every variant
     rows = []
-    for e in range(first["_true"].shape[0]):
-        rows.append(torch.cat(list(first["_true"][e]), dim=1))
-        rows += [torch.cat(list(r["_predicted"][e]), dim=1) for r in results.values()]
+    for e in range(true.shape[0]):
+        rows.append(torch.cat(list(true[e]), dim=1))
+        rows += [torch.cat(list(pred[e]), dim=1) for _, pred in pictures.values()]
     grid = torch.cat(rows, dim=0).numpy()
     iio.imwrite(png, np.kron(grid, np.ones((scale, scale, 1), dtype=np.uint8)))
 
@@ -180,12 +187,13 @@ def main() -> None:
 
     variants = [parse_variant(v) for v in (args.variant or ["default="])]
     results: dict = {}
+    pictures: dict = {}
     for name, extra in variants:
         with initialize_config_dir(config_dir(), version_base="1.3"):
             cfg = compose("config", overrides=[f"preset={args.preset}", *args.overrides, *extra])
         configure_threads(cfg.get("threads"))
         t0 = time.monotonic()
-        r = score(cfg, args.k)
+        r, pictures[name] = score(cfg, args.k)
         r.update(overrides=extra, bench_s=round(time.monotonic() - t0, 1))
         results[name] = r
         rel = r["rel"]
@@ -198,9 +206,7 @@ def main() -> None:
               f"{(r['train_wall_s'] or 0) / 60:.1f} min; strips {r['prediction_strip']}",
               flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
-    write_strips(results, OUT / "world_model_error_strips.png")
-    for r in results.values():
-        del r["_true"], r["_predicted"]
+    write_strips(pictures, OUT / "world_model_error_strips.png")
     (OUT / "world_model_error.json").write_text(json.dumps(
         {"preset": args.preset, "overrides": args.overrides, "k": args.k,
          "results": results}, indent=2))
@@ -214,5 +220,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    torch.set_grad_enabled(True)
     main()
