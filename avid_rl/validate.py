@@ -69,6 +69,7 @@ def validate_config(cfg: DictConfig) -> None:
         build_planner,
         build_world_model,
     )
+    from avid_rl.world_model.train import check_train_config
 
     _positive_budgets(cfg)
     from avid_rl.threads import thread_share
@@ -76,6 +77,8 @@ def validate_config(cfg: DictConfig) -> None:
     _check("threads", lambda: thread_share(OmegaConf.select(cfg, "threads", default=None),
                                            busy=0.0))
     model = _check("world_model.build", lambda: build_world_model(cfg))
+    _check("world_model.train", lambda: check_train_config(
+        OmegaConf.to_container(cfg.world_model.train, resolve=True)))
     _check("classifier.build", lambda: build_classifiers(cfg))
     _check("classifier.train", lambda: _classifier_train(cfg))
     _check("instructions", lambda: _instructions(cfg))

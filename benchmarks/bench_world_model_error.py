@@ -13,7 +13,8 @@ data and scores it on the episodes it never trained on
   forgetting what the planner needs shows here;
 - ``tcp_drift_cm``: the tcp probe read from the open-loop prediction against the true tcp,
   median distance per step, beside the same probe read from the frame's own encoding: the
-  error in centimetres a plan k steps ahead carries;
+  error in centimetres a plan k steps ahead carries, and beside a linear map from the
+  actions alone (with the true start tcp; ``actions_linear``): what the actions say;
 - the training wall time, and where its prediction strips are;
 - ``world_model_error_strips.png``: for two held-out episodes, the true frames and below
   them each variant's open-loop prediction from the first frame, k steps.
@@ -99,6 +100,9 @@ def score(cfg, k: int) -> tuple[dict, tuple[torch.Tensor, torch.Tensor]]:
                                readings(held, "cup_pos", 2))
     probe["closure"] = probe_r2(z_tr, readings(train, "grip"), z_he, readings(held, "grip"))
     tcp_drift = predicted_tcp_error(model, held, tcp_probe, k)
+    tcp_drift["actions_linear"] = action_linear_tcp_error(train, held, k)
+    tcp_drift["actions_linear_without_before"] = action_linear_tcp_error(train, held, k,
+                                                                         before=False)
     firsts = [lo for lo, _ in episode_bounds(held.frames.get(keys.EPISODE))][:STRIP_EPISODES]
     _, px, act = windows(held, firsts, k)
     with torch.no_grad():
@@ -133,6 +137,30 @@ def predicted_tcp_error(model, held, tcp_probe, k: int) -> dict[str, list[float]
         out[name] = [round(100 * float(e), 1) for e in err.median(0).values]
     still = (tcp[:, :1] - tcp[:, 1:]).norm(dim=-1)  # guessing the tcp never moved
     out["no_motion"] = [round(100 * float(e), 1) for e in still.median(0).values]
+    return out
+
+
+def action_linear_tcp_error(train, held, k: int, before: bool = True) -> list[float]:
+    """Median distance (cm) at j = 1..k of a linear map from the window's summed actions and
+    the action before it (the arm trails its mocap target) to the tcp's displacement, fit
+    on the training episodes, from the true start tcp: what the actions alone say about
+    where the gripper goes, a reference for ``predicted`` (privileged, a diagnostic).
+    ``before=False`` leaves the action before out: the share of the arm's lag."""
+    def design(ds):
+        starts = [s for lo, hi in episode_bounds(ds.frames.get(keys.EPISODE))
+                  for s in range(lo + 1, hi - k, k)]
+        idx, _, act = windows(ds, starts, k)
+        before = ds.frames.get(keys.ACTION).float()[idx[:, 0] - 1, :3]
+        return idx, act[..., :3], before, ds.frames.get((keys.STATE, "ee_pos")).float()[idx]
+
+    (_, a_tr, b_tr, t_tr), (_, a_he, b_he, t_he) = design(train), design(held)
+    out = []
+    for j in range(1, k + 1):
+        x_tr = torch.cat([a_tr[:, :j].sum(1), *[b_tr] * before, torch.ones(len(a_tr), 1)], 1)
+        x_he = torch.cat([a_he[:, :j].sum(1), *[b_he] * before, torch.ones(len(a_he), 1)], 1)
+        w = torch.linalg.lstsq(x_tr, t_tr[:, j] - t_tr[:, 0]).solution
+        err = (x_he @ w - (t_he[:, j] - t_he[:, 0])).norm(dim=-1)
+        out.append(round(100 * float(err.median()), 1))
     return out
 
 
@@ -202,7 +230,9 @@ def main() -> None:
               f"{ {n: v for n, v in r['probe_r2'].items()} }; tcp read from the prediction "
               f"{r['tcp_drift_cm']['predicted'][-1]} cm off at k={args.k} (from the frame "
               f"{r['tcp_drift_cm']['encoded'][-1]}, guessing no motion "
-              f"{r['tcp_drift_cm']['no_motion'][-1]}); trained in "
+              f"{r['tcp_drift_cm']['no_motion'][-1]}, linear in the actions "
+              f"{r['tcp_drift_cm']['actions_linear'][-1]}, without the one before "
+              f"{r['tcp_drift_cm']['actions_linear_without_before'][-1]}); trained in "
               f"{(r['train_wall_s'] or 0) / 60:.1f} min; strips {r['prediction_strip']}",
               flush=True)
     OUT.mkdir(parents=True, exist_ok=True)

@@ -582,6 +582,45 @@ def test_short_episodes_train_without_pictures(tmp_path: Path) -> None:
         train_world_model(m, short, {"stepz": 3}, tmp_path / "y")
 
 
+def test_refit_lowers_the_open_loop_error_and_trains_only_the_mean_head(squares) -> None:
+    from avid_rl.world_model.train import _open_loop_windows, refit_mean_dynamics
+
+    torch.manual_seed(0)
+    m = WorldModel(**SMALL)
+    before = {n: p.detach().clone() for n, p in m.named_parameters()}
+    idx = _open_loop_windows(squares, 4)
+    px, act = squares.frames.get(keys.PIXELS), squares.frames.get(keys.ACTION).float()
+
+    def open_loop_error() -> float:
+        with torch.no_grad():
+            means = m.encode(px)[0]
+            pred = m.open_loop(px[idx[:, 0]], act[idx[:, :-1]])
+            return float((pred[:, -1] - means[idx[:, -1]]).pow(2).mean())
+
+    start = open_loop_error()
+    out = refit_mean_dynamics(m, squares, steps=150, horizon=4, batch_size=16, lr=3e-3)
+    assert open_loop_error() < 0.5 * start
+    assert set(out) == {"refit_rel_error", "refit_rel_error_1"}
+    changed = {n for n, p in m.named_parameters() if not torch.equal(p, before[n])}
+    assert changed and all(n.startswith("dynamics_net.mean_net") for n in changed), changed
+    with pytest.raises(ValueError, match="refit_horizon=20"):
+        refit_mean_dynamics(m, squares, steps=1, horizon=20)
+
+
+def test_training_refits_only_when_asked(squares, tmp_path: Path) -> None:
+    plain = train_world_model(WorldModel(**SMALL), squares, {**TRAIN, "steps": 4}, tmp_path / "a")
+    assert "refit_rel_error" not in plain
+    refit = train_world_model(WorldModel(**SMALL), squares,
+                              {**TRAIN, "steps": 4, "refit_steps": 3, "refit_horizon": 4},
+                              tmp_path / "b")
+    assert refit["refit_rel_error"] > 0
+    with pytest.raises(ValueError, match="refit_horizon=12"):  # before any ELBO step
+        train_world_model(WorldModel(**SMALL), squares,
+                          {**TRAIN, "refit_steps": 3, "refit_horizon": 12}, tmp_path / "c")
+    with pytest.raises(ValueError, match="refit_lr"):
+        train_world_model(WorldModel(**SMALL), squares, {**TRAIN, "refit_lr": 0}, tmp_path / "d")
+
+
 def test_overshoot_trains_only_the_mean_dynamics(squares) -> None:
     from avid_rl.world_model.train import sample_sequences
 

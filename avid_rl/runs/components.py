@@ -155,6 +155,9 @@ class LatentModel(torch.nn.Module):
             "pictures": False,
             "checkpoint_every": int(steps),
             "seed": int(self.train_cfg.get("seed", 0)) + self.fits,
+            # the dynamics refit, if on, in proportion to the pre-training's ELBO steps
+            "refit_steps": round(int(self.train_cfg.get("refit_steps", 0)) * int(steps)
+                                 / max(1, int(self.train_cfg.get("steps", 1)))),
         }
         data = frames.select(*keys.model_columns(frames))
         self.world_model.train()

@@ -68,6 +68,10 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
     "instructions.delay": ("instructions.delay", 0),
     "task.sim.handle_grasp": ("task.sim.handle_grasp", "contact"),
+    "world_model.train.refit_steps": ("world_model.train.refit_steps", 0),
+    "world_model.train.refit_horizon": ("world_model.train.refit_steps", 0),
+    "world_model.train.refit_batch_size": ("world_model.train.refit_steps", 0),
+    "world_model.train.refit_lr": ("world_model.train.refit_steps", 0),
 }
 
 

@@ -6,6 +6,11 @@
 logger (``CSVLogger`` under ``out_dir`` by default), writes an atomic, ``weights_only``
 loadable checkpoint and resumes from it (step, optimizer, RNG), and draws PNGs of
 reconstructions and of k-step open-loop predictions next to the true frames.
+
+``refit_steps > 0`` (off by default: the paper's ELBO alone) adds a second, short fit after
+the ELBO: :func:`refit_mean_dynamics` trains the mean head of the dynamics alone on the
+frozen encoder's means, rolled open loop ``refit_horizon`` steps, the way the planner uses
+it (measured: ``docs/diagnose.md``, "The world model's reach").
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ DEFAULT_TRAIN: dict[str, Any] = dict(
     steps=1000, batch_size=16, seq_len=8, lr=6e-4, weight_decay=0.0, grad_clip=100.0,
     obs_std=0.1, free_nats=0.0, kl_balance=None, kl_scale=1.0, overshoot=0.0,
     inverse_dynamics=0.0, foreground_weight=0.0, proprio=0.0, proprio_keys=keys.PROPRIO,
-    log_every=10,
+    refit_steps=0, refit_horizon=8, refit_batch_size=128, refit_lr=6e-4, log_every=10,
     checkpoint_every=200, image_every=200, prediction_k=8, num_pictures=4, pictures=True, seed=0,
     resume=True, device="cpu",
 )
@@ -53,7 +58,21 @@ def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
         if unknown:
             raise ValueError(f"unknown world_model.train keys: {sorted(unknown)}")
         merged.update(dict(cfg))
+    for name in ("refit_steps", "refit_horizon", "refit_batch_size"):
+        value = merged[name]
+        if not isinstance(value, int) or isinstance(value, bool) or value < (
+                0 if name == "refit_steps" else 1):
+            raise ValueError(f"world_model.train.{name}={value!r}: must be a whole number "
+                             f"{'>= 0 (0 = off)' if name == 'refit_steps' else '>= 1'}")
+    if not float(merged["refit_lr"]) > 0:
+        raise ValueError(f"world_model.train.refit_lr={merged['refit_lr']!r}: must be > 0")
     return merged
+
+
+def check_train_config(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``world_model.train`` merged over the defaults; ValueError on an unknown key or a bad
+    refit setting (called before anything is collected or trained)."""
+    return _cfg(cfg)
 
 
 def save_world_model(model: WorldModel, path: str | os.PathLike, **extra: Any) -> Path:
@@ -186,6 +205,8 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     B, T = int(c["batch_size"]), int(c["seq_len"])
     # the prediction strips need episodes of prediction_k + 1 frames; plain training does not
     need = max(T, int(c["prediction_k"]) + 1) if c["pictures"] else T
+    if int(c["refit_steps"]) > 0:
+        _open_loop_windows(dataset, int(c["refit_horizon"]))  # refused before any ELBO step
     _check_dataset(dataset, need, model)
     device = torch.device(c["device"])
     model.to(device)
@@ -256,8 +277,67 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
         if step % int(c["image_every"]) == 0:
             pictures()
     bar.close()
-    checkpoint()
+    checkpoint()  # the ELBO's state: a resumed run refits again from here, seeded the same
+    if int(c["refit_steps"]) > 0:
+        refit = refit_mean_dynamics(model, dataset, steps=int(c["refit_steps"]),
+                                    horizon=int(c["refit_horizon"]),
+                                    batch_size=int(c["refit_batch_size"]),
+                                    lr=float(c["refit_lr"]), seed=int(c["seed"]))
+        for k, v in refit.items():
+            logger.log_scalar(f"world_model/{k}", v, step=step)
+        last.update(refit)
     pictures()
     save_world_model(model, out / "world_model.pt", step=step)
     model.eval()
     return {**last, "step": step}
+
+
+def _open_loop_windows(dataset: FrameDataset, horizon: int) -> torch.Tensor:
+    """Indices ``[W, horizon + 1]`` of every window of consecutive frames in one episode."""
+    from avid_rl.data.storage import episode_bounds
+
+    starts = [s for lo, hi in episode_bounds(dataset.frames.get(keys.EPISODE))
+              for s in range(lo, hi - horizon)]
+    if not starts:
+        raise ValueError(f"refit_horizon={horizon}: no episode has {horizon + 1} frames")
+    return torch.tensor(starts)[:, None] + torch.arange(horizon + 1)[None]
+
+
+def refit_mean_dynamics(model: WorldModel, dataset: FrameDataset, *, steps: int,
+                        horizon: int = 8, batch_size: int = 128, lr: float = 6e-4,
+                        seed: int = 0) -> dict[str, float]:
+    """Fit the mean head of the dynamics to roll the frozen encoder's means open loop.
+
+    The ELBO trains ``mu(s, a)`` one step at a time from sampled latents; the planner rolls
+    it ``horizon`` steps from an encoder mean. This fits it that way: windows of
+    ``horizon + 1`` frames, encoded once (no gradient reaches the encoder, decoder or std
+    head), the mean squared open-loop error summed over the window. Returns the last
+    batch's error divided by the latents' variance (``refit_rel_error``, the k-step figure
+    of :func:`~avid_rl.world_model.evaluate.evaluate_world_model` on training windows).
+    """
+    idx = _open_loop_windows(dataset, horizon)
+    device = next(model.parameters()).device
+    model.eval()
+    with torch.no_grad():
+        pixels = dataset.frames.get(keys.PIXELS)
+        means = torch.cat([model.encode(p.to(device))[0] for p in pixels.split(256)])
+    actions = dataset.frames.get(keys.ACTION).float().to(device)
+    variance = means.var(0).mean().clamp_min(1e-8)
+    mean_net = model.dynamics_net.mean_net
+    opt = torch.optim.Adam(mean_net.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    err = torch.zeros(horizon)
+    for _ in tqdm(range(steps), desc="world model: refit dynamics", leave=False):
+        window = idx[torch.randint(0, len(idx), (batch_size,), generator=gen)]
+        z, target, act = means[window[:, 0]], means[window[:, 1:]], actions[window[:, :-1]]
+        preds = []
+        for t in range(horizon):
+            z = model.transition(z, act[:, t])
+            preds.append(z)
+        sq = (torch.stack(preds, 1) - target).pow(2).mean((0, 2))  # [horizon]
+        opt.zero_grad(set_to_none=True)
+        sq.mean().backward()
+        opt.step()
+        err = sq.detach()
+    return {"refit_rel_error": float(err[-1] / variance),
+            "refit_rel_error_1": float(err[0] / variance)}

@@ -36,6 +36,12 @@ train:
   proprio: 0.0                 # weight of the proprio head's error (0 = the paper's ELBO; > 0
                                # needs build.proprio_dim; measured: docs/diagnose.md)
   proprio_keys: [ee_pos, grip] # the robot's own sensors only (avid_rl.keys.PROPRIO)
+  refit_steps: 0               # after the ELBO, fit the mean dynamics alone to roll the frozen
+                               # encoder's means open loop (0 = the paper's ELBO alone; Algorithm
+                               # 1's retraining refits in proportion; measured: docs/diagnose.md)
+  refit_horizon: 8             # ... over windows of this many steps
+  refit_batch_size: 128        # ... windows per step
+  refit_lr: 6.0e-4
   foreground_weight: 0.0       # extra weight of pixels unlike the data's median frame (0 = the
                                # paper's ELBO; measured: docs/diagnose.md)
   log_every: 10
