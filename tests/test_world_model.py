@@ -194,6 +194,23 @@ def test_online_fine_tuning_keeps_the_proprio_targets(squares, tmp_path: Path) -
     assert keys.model_columns(frames.exclude(keys.STATE)) == list(keys.MODEL_KEYS)
 
 
+def test_online_fine_tuning_refits_in_proportion(squares, tmp_path: Path, monkeypatch) -> None:
+    """Algorithm 1's retraining runs the ELBO, whose one-step fit would undo a refit of the
+    mean dynamics, so it refits too, for the pre-training's share of refit steps."""
+    import avid_rl.world_model.train as wm_train
+    from avid_rl.runs.components import LatentModel
+
+    seen = []
+    monkeypatch.setattr(wm_train, "refit_mean_dynamics",
+                        lambda *a, **kw: seen.append(kw["steps"]) or {"refit_rel_error": 1.0})
+    frames = squares.frames.to_tensordict()
+    LatentModel(WorldModel(**SMALL), {**TRAIN, "steps": 50, "refit_steps": 100, "seed": 0,
+                                      "refit_horizon": 4}, tmp_path / "on").fit(frames, 10)
+    LatentModel(WorldModel(**SMALL), {**TRAIN, "steps": 50, "seed": 0},
+                tmp_path / "off").fit(frames, 10)
+    assert seen == [20]  # 10 of 50 ELBO steps: 20 of 100 refit steps; none when off
+
+
 def test_with_proprio_off_the_readings_change_no_weight(squares, tmp_path: Path) -> None:
     """Retraining now carries the readings along; a model without the proprio term must
     train exactly as before on them (so runs with it off are unchanged)."""
