@@ -150,10 +150,10 @@ def action_linear_tcp_error(train, held, k: int, before: bool = True) -> list[fl
         starts = [s for lo, hi in episode_bounds(ds.frames.get(keys.EPISODE))
                   for s in range(lo + 1, hi - k, k)]
         idx, _, act = windows(ds, starts, k)
-        before = ds.frames.get(keys.ACTION).float()[idx[:, 0] - 1, :3]
-        return idx, act[..., :3], before, ds.frames.get((keys.STATE, "ee_pos")).float()[idx]
+        previous = ds.frames.get(keys.ACTION).float()[idx[:, 0] - 1, :3]
+        return act[..., :3], previous, ds.frames.get((keys.STATE, "ee_pos")).float()[idx]
 
-    (_, a_tr, b_tr, t_tr), (_, a_he, b_he, t_he) = design(train), design(held)
+    (a_tr, b_tr, t_tr), (a_he, b_he, t_he) = design(train), design(held)
     out = []
     for j in range(1, k + 1):
         x_tr = torch.cat([a_tr[:, :j].sum(1), *[b_tr] * before, torch.ones(len(a_tr), 1)], 1)

@@ -51,7 +51,9 @@ DEFAULT_TRAIN: dict[str, Any] = dict(
 )
 
 
-def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
+def check_train_config(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``world_model.train`` merged over the defaults; ValueError on an unknown key or a bad
+    refit setting (``validate_config`` calls it before anything is collected or trained)."""
     merged = dict(DEFAULT_TRAIN)
     if cfg is not None:
         unknown = set(cfg) - set(DEFAULT_TRAIN)
@@ -67,12 +69,6 @@ def _cfg(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
     if not float(merged["refit_lr"]) > 0:
         raise ValueError(f"world_model.train.refit_lr={merged['refit_lr']!r}: must be > 0")
     return merged
-
-
-def check_train_config(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``world_model.train`` merged over the defaults; ValueError on an unknown key or a bad
-    refit setting (called before anything is collected or trained)."""
-    return _cfg(cfg)
 
 
 def save_world_model(model: WorldModel, path: str | os.PathLike, **extra: Any) -> Path:
@@ -200,7 +196,7 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     ``DEFAULT_TRAIN``). With ``resume`` and an existing ``out_dir/checkpoint.pt``, training
     continues from its step with its optimizer and RNG state up to ``steps`` in total.
     """
-    c = _cfg(cfg)
+    c = check_train_config(cfg)
     out = check_writable(out_dir)
     B, T = int(c["batch_size"]), int(c["seq_len"])
     # the prediction strips need episodes of prediction_k + 1 frames; plain training does not
