@@ -135,6 +135,27 @@ def test_pressed_final_stage_robot():
     assert env.task.privileged_state(env.physics)["button_pos"][0] >= env.task.press_depth
 
 
+def test_lift_height_asks_for_a_higher_lift():
+    """``lift_height`` moves "cup picked up" to a cup held that far above the table: the
+    scripted demo still finishes, and its stage-1 onset comes later, with the cup higher."""
+    onsets, heights = {}, {}
+    for lift in (0.04, 0.08):
+        env = make_composer_env("coffee", "robot", random_state=0, lift_height=lift)
+        controller = ScriptedController("coffee", "robot", rng=0)
+        ts = env.reset()
+        controller.reset(env)
+        for t in range(1, 151):
+            ts = env.step(controller.act(ts))
+            if lift not in onsets and env.task.stage >= 1:
+                onsets[lift] = t
+                heights[lift] = float(env.task.privileged_state(env.physics)["cup_pos"][2])
+            if env.task.stage == 3 and controller.done:
+                break
+        assert env.task.stage == 3, lift
+        assert heights[lift] >= lift
+    assert onsets[0.08] > onsets[0.04] and heights[0.08] > heights[0.04] + 0.02
+
+
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_settings_reset_cleanly(task):
     env = env_for(task, "robot")
@@ -215,6 +236,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"workspace_low": (0, 0)}, "3 numbers"),
     ({"final_stage": "sideways"}, "unknown final_stage"),
     ({"cup_spread": 1.5}, "cup_spread"),
+    ({"lift_height": 0.0}, "lift_height"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

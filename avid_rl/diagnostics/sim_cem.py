@@ -62,7 +62,8 @@ def _task_params(env: AvidEnv) -> dict[str, Any]:
     task = env.composer_env.task
     return {"final_stage": getattr(task, "final_stage", "above_button"),
             "press_depth": float(getattr(task, "press_depth", 0.008)),
-            "drawer_open_distance": float(getattr(task, "drawer_open_distance", 0.12))}
+            "drawer_open_distance": float(getattr(task, "drawer_open_distance", 0.12)),
+            "lift_height": float(getattr(task, "lift_height", LIFT_HEIGHT))}
 
 
 class _SceneReader:
@@ -189,7 +190,8 @@ def sim_quantities(env: AvidEnv) -> dict[str, np.ndarray]:
 # --------------------------------------------------------------------------- predicates
 def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
                         final_stage: str = "above_button", press_depth: float = 0.008,
-                        drawer_open_distance: float = 0.12) -> np.ndarray:
+                        drawer_open_distance: float = 0.12,
+                        lift_height: float = LIFT_HEIGHT) -> np.ndarray:
     """The tasks' stage predicates recomputed from quantities: ``bool [..., num_stages]``.
 
     Mirrors ``stage_predicates`` of :mod:`avid_rl.sim.tasks` so rewards can pay a bonus
@@ -209,7 +211,7 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         return np.stack([at_cup, _above_button(ee, q["button_top"])], axis=-1)
     if task_name == "coffee":
         slot, top = q["slot_pos"], q["button_top"]
-        picked = held & (cup[..., 2] >= LIFT_HEIGHT)
+        picked = held & (cup[..., 2] >= lift_height)
         in_slot = (np.linalg.norm(cup[..., :2] - slot[..., :2], axis=-1) <= 0.025) & upright_on(
             slot[..., 2])
         if final_stage == "pressed":
@@ -224,7 +226,7 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         lifted = (~grasped & (q["grip"] < 0.5)
                   & (ee[..., 2] >= top[..., 2] + CupRetrievalTask.LIFT_CLEARANCE)
                   & (np.linalg.norm(ee[..., :2] - handle[..., :2], axis=-1) > 0.05))
-        picked = held & (cup[..., 2] >= q["drawer_floor"] + LIFT_HEIGHT)
+        picked = held & (cup[..., 2] >= q["drawer_floor"] + lift_height)
         rel = np.abs(cup[..., :2] - top[..., :2])
         on_top = ((rel[..., 0] <= DrawerCabinet.HALF_X - CUP_RADIUS * 0.5)
                   & (rel[..., 1] <= DrawerCabinet.HALF_Y - CUP_RADIUS * 0.5)
@@ -254,13 +256,14 @@ def _reach(ee: np.ndarray, target: np.ndarray, clear_z: np.ndarray) -> np.ndarra
     return xy + np.abs(ee[..., 2] - target[..., 2]) + 2.0 * low
 
 
-def _pick(q: dict[str, np.ndarray], floor_z: np.ndarray) -> np.ndarray:
+def _pick(q: dict[str, np.ndarray], floor_z: np.ndarray,
+          lift_height: float = LIFT_HEIGHT) -> np.ndarray:
     """Reach the cup's grasp point with the gripper open, close on it, lift it."""
     ee, cup, held = q["ee_pos"], q["cup_pos"], q["cup_held"]
     grasp = q["cup_grasp"]
     reach = _reach(ee, grasp, cup[..., 2] + CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
     far = reach > 0.03
-    shortfall = np.maximum(0.0, floor_z + LIFT_HEIGHT + 0.01 - cup[..., 2])
+    shortfall = np.maximum(0.0, floor_z + lift_height + 0.01 - cup[..., 2])
     return (-reach - 0.2 * q["grip_cmd"] * far + 0.5 * held - 5.0 * held * shortfall
             - 0.5 * (1.0 - q["cup_up"]))
 
@@ -290,7 +293,8 @@ def _above_button_shaping(q: dict[str, np.ndarray]) -> np.ndarray:
 
 def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int, *,
                   final_stage: str = "above_button", press_depth: float = 0.008,
-                  drawer_open_distance: float = 0.12) -> np.ndarray:
+                  drawer_open_distance: float = 0.12,
+                  lift_height: float = LIFT_HEIGHT) -> np.ndarray:
     """Privileged shaped reward ``[...]`` for reaching goal ``stage`` (1-based; 0: reset).
 
     Diagnostic only: it reads the simulator's state (see :func:`sim_quantities`) and never
@@ -308,7 +312,8 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
     q = quantities
     preds = quantity_predicates(task_name, q, final_stage=final_stage,
                                 press_depth=press_depth,
-                                drawer_open_distance=drawer_open_distance)
+                                drawer_open_distance=drawer_open_distance,
+                                lift_height=lift_height)
     ee, cup, up, grip_cmd = q["ee_pos"], q["cup_pos"], q["cup_up"], q["grip_cmd"]
     if stage == 0:
         r = (-np.abs(ee[..., 2] - HOME_Z) * (1.0 - q["cup_held"]) - 0.3 * grip_cmd
@@ -325,7 +330,7 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
         return _above_button_shaping(q) + bonus
     if task_name == "coffee":
         if stage == 1:
-            return _pick(q, np.zeros_like(cup[..., 2])) + bonus
+            return _pick(q, np.zeros_like(cup[..., 2]), lift_height) + bonus
         slot = q["slot_pos"]
         if stage == 2:
             return _place(q, slot, slot[..., 2] + 0.03, 0.02) + bonus
@@ -356,7 +361,7 @@ def shaped_reward(task_name: str, quantities: dict[str, np.ndarray], stage: int,
         return (-0.5 * grip_cmd - 0.5 * grasped - 2.0 * np.maximum(0.0, lift_z - ee[..., 2])
                 - 2.0 * away - 2.0 * open_short + bonus)
     if stage == 4:
-        return _pick(q, q["drawer_floor"]) - open_short + bonus
+        return _pick(q, q["drawer_floor"], lift_height) - open_short + bonus
     radius = min(DrawerCabinet.HALF_X, DrawerCabinet.HALF_Y) - 2 * CUP_RADIUS
     return _place(q, top, top[..., 2] + 0.03, radius) + bonus
 

@@ -54,8 +54,13 @@ class AvidTask(composer.Task):
                  workspace_low=DEFAULT_WORKSPACE_LOW, workspace_high=DEFAULT_WORKSPACE_HIGH,
                  max_speed: float = 0.6, skin_range=(0.0, 1.0),
                  camera_pitch: float | None = None, camera_fovy: float | None = None,
-                 camera_target=None) -> None:
+                 camera_target=None, lift_height: float = LIFT_HEIGHT) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
+        if not (np.isfinite(lift_height) and 0.0 < lift_height <= 0.2):
+            raise ValueError(f"lift_height must be in (0, 0.2] m (how far above where it rests "
+                             f"the held cup's bottom must be for \"picked up\"), got "
+                             f"{lift_height!r}")
+        self.lift_height = float(lift_height)
         skin_range = tuple(float(v) for v in skin_range)
         if len(skin_range) != 2 or not 0.0 <= skin_range[0] <= skin_range[1] <= 1.0:
             raise ValueError(f"skin_range must be (lo, hi) with 0 <= lo <= hi <= 1 (0 light, "

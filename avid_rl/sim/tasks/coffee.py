@@ -7,7 +7,7 @@ import numpy as np
 
 from avid_rl.sim.props import CUP_GRASP_HEIGHT, CUP_HEIGHT, CUP_RADIUS, CoffeeMachine
 from avid_rl.sim.sawyer import FINGER_OPEN, PAD_BELOW_TCP
-from avid_rl.sim.tasks.base import LIFT_HEIGHT, MACHINE_POS, AvidTask, _check_choice
+from avid_rl.sim.tasks.base import MACHINE_POS, AvidTask, _check_choice
 
 ARM_LOW_XY = 0.06  # m: how far from the cup's axis (per axis) ``arm_low`` starts the tcp
 ARM_LOW_Z = (0.04, 0.14)  # m: ... and how high
@@ -122,7 +122,7 @@ class CoffeeTask(AvidTask):
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
         slot = self.machine.slot_pos(physics)
-        picked = self.embodiment.holding_cup(physics) and cup[2] >= LIFT_HEIGHT
+        picked = self.embodiment.holding_cup(physics) and cup[2] >= self.lift_height
         in_slot = (np.linalg.norm(cup[:2] - slot[:2]) <= 0.025
                    and self._cup_upright_on(physics, slot[2]))
         if self.final_stage == "pressed":

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from avid_rl.sim.props import CUP_RADIUS, DrawerCabinet
-from avid_rl.sim.tasks.base import CABINET_POS, LIFT_HEIGHT, AvidTask
+from avid_rl.sim.tasks.base import CABINET_POS, AvidTask
 
 
 def _rgba(value: Sequence[float]) -> tuple[float, ...]:
@@ -102,7 +102,7 @@ class CupRetrievalTask(AvidTask):
                   and ee[2] >= top[2] + self.LIFT_CLEARANCE
                   and np.linalg.norm(ee[:2] - handle[:2]) > 0.05)
         floor = self.cabinet.inside_pos(physics)[2]
-        picked = self.embodiment.holding_cup(physics) and cup[2] >= floor + LIFT_HEIGHT
+        picked = self.embodiment.holding_cup(physics) and cup[2] >= floor + self.lift_height
         rel = cup[:2] - top[:2]
         on_top = (abs(rel[0]) <= DrawerCabinet.HALF_X - CUP_RADIUS * 0.5
                   and abs(rel[1]) <= DrawerCabinet.HALF_Y - CUP_RADIUS * 0.5
