@@ -15,6 +15,8 @@ AROUND_CUP_XY = 0.008  # m: ``gripper_around_cup``'s tcp offset from the cup's a
 AROUND_CUP_Z = (-0.012, 0.012)  # m: ... and from the grasp height
 BESIDE_CUP_GAP = (0.025, 0.06)  # m: ``grip_beside_cup``'s tcp distance from the cup's side
 BESIDE_CUP_Z = (-0.01, 0.03)  # m: ... and its height from the grasp height
+OVER_CUP_XY = 0.03  # m: ``grip_over_cup``'s tcp offset from the cup's axis (per axis)
+OVER_CUP_Z = (0.01, 0.1)  # m: ... and the finger pads' height above the cup's rim
 
 
 class CoffeeTask(AvidTask):
@@ -22,8 +24,8 @@ class CoffeeTask(AvidTask):
 
     NAME = "coffee"
     SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
-                "gripper_around_cup", "grip_beside_cup")
-    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup")
+                "gripper_around_cup", "grip_beside_cup", "grip_over_cup")
+    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup", "grip_over_cup")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -60,7 +62,8 @@ class CoffeeTask(AvidTask):
     def _initial_state(self, physics, random_state) -> tuple[np.ndarray, bool]:
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
-        if self.setting in ("default", "arm_low", "gripper_around_cup", "grip_beside_cup"):
+        if self.setting in ("default", "arm_low", "gripper_around_cup", "grip_beside_cup",
+                            "grip_over_cup"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
@@ -70,6 +73,8 @@ class CoffeeTask(AvidTask):
                 ee = self._around_cup_start(np.asarray(xy), random_state)
             elif self.setting == "grip_beside_cup":
                 ee = self._beside_cup_start(np.asarray(xy), random_state)
+            elif self.setting == "grip_over_cup":
+                ee = self._over_cup_start(np.asarray(xy), random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
@@ -116,8 +121,18 @@ class CoffeeTask(AvidTask):
         xy = cup_xy + dist * np.array([np.cos(angle), np.sin(angle)])
         return np.array([*xy, CUP_GRASP_HEIGHT + random_state.uniform(*BESIDE_CUP_Z)])
 
+    @staticmethod
+    def _over_cup_start(cup_xy: np.ndarray, random_state) -> np.ndarray:
+        """``grip_over_cup``: the person leaves the closed fingers over the standing cup
+        (within OVER_CUP_XY of its axis, the pads OVER_CUP_Z above its rim), so random
+        segments hold the other near miss rung 2's planner stops on: closed on nothing a
+        few centimetres above the cup, which from this camera differs from the cup held
+        at that height by the cup's own few pixels (``docs/diagnose.md``)."""
+        xy = cup_xy + random_state.uniform(-OVER_CUP_XY, OVER_CUP_XY, 2)
+        return np.array([*xy, CUP_HEIGHT + PAD_BELOW_TCP + random_state.uniform(*OVER_CUP_Z)])
+
     def _fingers_closed_at_start(self) -> bool:
-        return self.setting == "grip_beside_cup"
+        return self.setting in ("grip_beside_cup", "grip_over_cup")
 
     def stage_predicates(self, physics) -> np.ndarray:
         cup = self.cup.bottom_pos(physics)
