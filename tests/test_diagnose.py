@@ -73,3 +73,27 @@ def test_verdict_names_the_rung_where_success_drops() -> None:
     # a ladder that starts lower down blames nothing it did not run
     alone = drop_verdict([{"rung": "avid", "rates": [0.0]}])
     assert "planner settings" not in alone and f"diagnose.rungs=[{','.join(RUNGS)}]" in alone
+
+
+def test_privileged_approach_labels_mark_the_steps_before_each_onset_in_its_episode():
+    """Rung 2's soft approach labels: scale * decay**k on the k = 1..window frames before
+    each stage onset of the same episode, 0 elsewhere (and all 0 at window 0, the paper)."""
+    import torch
+    from tensordict import TensorDict
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import approach_labels
+
+    episode = torch.tensor([0] * 6 + [1] * 4)
+    step = torch.tensor([0, 1, 2, 3, 4, 5, 0, 1, 2, 3])
+    marks = torch.full((10,), -1)
+    marks[0], marks[4], marks[6], marks[7] = 0, 1, 0, 1  # stage 1 at step 4 and at step 1
+    frames = TensorDict({keys.EPISODE: episode, keys.STEP: step, keys.INSTRUCTION: marks},
+                        batch_size=[10])
+    labels = approach_labels(frames, num_stages=2, window=2, decay=0.5, scale=0.8)
+    assert labels.shape == (10, 3)
+    expected = torch.zeros(10)
+    expected[3], expected[2], expected[6] = 0.8 * 0.5, 0.8 * 0.25, 0.8 * 0.5
+    assert torch.allclose(labels[:, 1], expected)  # never across episodes, never the onset
+    assert not labels[:, [0, 2]].any()
+    assert not approach_labels(frames, 2, window=0, decay=0.5).any()

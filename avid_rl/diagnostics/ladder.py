@@ -10,6 +10,8 @@ predicates, the same forward/reset tries, the same trial seeds, 95 % Wilson inte
 2. ``privileged_reward`` — the trained world model and the configured latent planner, with
    stage classifiers trained on the simulator's stage labels of all robot frames: the reward
    is as good as a latent classifier can be. Diagnostic only; never one of AVID's rows.
+   With ``classifier.train.approach_positives`` > 0 they also take AVID's soft approach
+   labels, on the scripted robot demos' frames before each stage's onset.
 3. ``oracle_translation`` — all of AVID (Algorithm 1 with the sim oracle, then evaluation)
    with ``translator=oracle`` (perfect translation).
 4. ``avid`` — AVID with the configured translator.
@@ -96,6 +98,32 @@ def stage_labels(frames: Any) -> torch.Tensor:
     return torch.cat([~predicates.any(-1, keepdim=True), predicates], -1)
 
 
+APPROACH = "ladder_approach"  # float [N, S+1]: the soft approach label of each frame (0: none)
+
+
+def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
+                    scale: float = 1.0) -> torch.Tensor:
+    """float ``[N, S+1]``: ``scale * decay**k`` on the frames ``k`` = 1..``window`` steps
+    before each stage-s onset mark (``keys.INSTRUCTION``) of their episode, 0 elsewhere.
+
+    The same soft labels AVID's classifiers give the translated demos' approach
+    (``classifier.train.approach_*``), here on the robot's own scripted demos, so rung 2's
+    reward has the slope rung 3's would have. ``window=0`` gives all zeros (the paper)."""
+    n = frames.shape[0]
+    out = torch.zeros(n, num_stages + 1)
+    if window <= 0:
+        return out
+    marks, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    step = frames.get(keys.STEP)
+    for i in torch.nonzero(marks >= 1).flatten().tolist():
+        before = step[i] - step
+        near = (episode == episode[i]) & (before >= 1) & (before <= window)
+        label = scale * decay ** before[near].float()
+        s = int(marks[i])
+        out[near, s] = torch.maximum(out[near, s], label)
+    return out
+
+
 def _robot_frames(data: dict[str, Any]) -> list[Any]:
     from avid_rl.data.storage import FrameDataset
 
@@ -107,6 +135,23 @@ def split_by_episode(frames: Any, every: int = HELD_OUT_EVERY) -> tuple[Any, Any
     """(train, held out): every ``every``-th episode held out whole, never single frames."""
     held = (frames.get(keys.EPISODE) % every) == every - 1
     return frames[~held], frames[held]
+
+
+def privileged_splits(cfg: DictConfig, data: dict[str, Any]) -> tuple[Any, list[Any]]:
+    """(train frames, [held-out frames per robot dataset]) for the privileged classifiers:
+    the random data and the scripted robot demos split by episode, the demos' frames
+    carrying their soft approach labels (``APPROACH``) where
+    ``classifier.train.approach_positives`` asks for them."""
+    random_frames, demos = _robot_frames(data)
+    train_cfg = cfg.classifier.train
+    num_stages = int(cfg.task.num_stages)
+    demos.set(APPROACH, approach_labels(
+        demos, num_stages, int(train_cfg.get("approach_positives", 0)),
+        float(train_cfg.get("approach_decay", 1.0)),
+        float(train_cfg.get("approach_scale", 1.0))))
+    random_frames.set(APPROACH, torch.zeros(random_frames.shape[0], num_stages + 1))
+    splits = [split_by_episode(f) for f in (random_frames, demos)]
+    return torch.cat([t for t, _ in splits]), [h for _, h in splits if h.shape[0]]
 
 
 def precision_recall_table(prob_fn: Callable[[torch.Tensor, int], torch.Tensor],
@@ -211,14 +256,20 @@ def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> An
     clf = build_classifiers(cfg)
     clf.other_positives_as_negatives = False  # the labels say exactly what is negative
     labels = stage_labels(frames)
+    soft = frames.get(APPROACH) if APPROACH in frames.keys() else torch.zeros(labels.shape)
+    soft = torch.where(labels, torch.zeros_like(soft), soft)  # a done frame stays hard
     pixels = frames.get(keys.PIXELS)
     g = torch.Generator().manual_seed(int(cfg.seed))
     for s in range(labels.shape[1]):
-        pos, neg = labels[:, s].nonzero().squeeze(-1), (~labels[:, s]).nonzero().squeeze(-1)
+        approach = soft[:, s] > 0
+        pos = labels[:, s].nonzero().squeeze(-1)
+        neg = (~labels[:, s] & ~approach).nonzero().squeeze(-1)
         if len(neg) > 4000:  # plenty of negatives: keep memory flat
             neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
         if len(pos):
             clf.add_positives(s, pixels[pos])
+        if bool(approach.any()):
+            clf.add_positives(s, pixels[approach], soft[approach, s])
         if len(neg):
             clf.add_negatives(s, pixels[neg])
     clf.fit(encode=encode, steps=int(cfg.classifier.train.steps))
@@ -239,9 +290,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
 
     data, world_model = _world_model(cfg)
     model = LatentModel(world_model, to_plain(cfg.world_model.train), out / "unused")
-    splits = [split_by_episode(f) for f in _robot_frames(data)]
-    train = torch.cat([t for t, _ in splits])
-    held = [h for _, h in splits if h.shape[0]]
+    train, held = privileged_splits(cfg, data)
     clf = privileged_classifiers(cfg, train, model.encode)
     held_all = torch.cat(held)
     held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
