@@ -47,6 +47,8 @@ def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
 @pytest.mark.parametrize("override, match", [
     ("diagnose.rungs=[sim_planning,teleport]", "teleport"),
     ("diagnose.trials=0", "diagnose.trials"),
+    ("diagnose.privileged_positives=[robot_dreams]", "privileged_positives"),
+    ("diagnose.privileged_positives=[]", "privileged_positives"),
 ])
 def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
                                                 match: str) -> None:
@@ -97,3 +99,31 @@ def test_privileged_approach_labels_mark_the_steps_before_each_onset_in_its_epis
     assert torch.allclose(labels[:, 1], expected)  # never across episodes, never the onset
     assert not labels[:, [0, 2]].any()
     assert not approach_labels(frames, 2, window=0, decay=0.5).any()
+
+
+def test_privileged_positives_leave_out_the_done_frames_of_a_dataset_not_named(tmp_path):
+    """A dataset left out of ``diagnose.privileged_positives`` gives rung 2 no positives,
+    and its done frames are no negatives either; its other frames stay negatives."""
+    import torch
+    from tensordict import TensorDict
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import POSITIVE_OK, privileged_classifiers
+
+    cfg = ladder_cfg(tmp_path)
+    size, n = int(cfg.env.image_size), 8
+    predicates = torch.zeros(n, int(cfg.task.num_stages), dtype=torch.bool)
+    predicates[:4, 0] = True  # frames 0-3: stage 1 holds; 0-1 from a dataset left out
+    ok = torch.tensor([False, False, True, True, True, True, False, False])
+    frames = TensorDict({keys.PIXELS: torch.randint(0, 255, (n, size, size, 3),
+                                                    dtype=torch.uint8),
+                         keys.STATE: TensorDict({"predicates": predicates}, [n]),
+                         POSITIVE_OK: ok}, [n])
+    dim = int(cfg.world_model.build.latent_dim)
+
+    def encode(pixels):
+        return pixels.float().flatten(1)[:, :dim] / 255.0
+
+    clf = privileged_classifiers(cfg, frames, encode)
+    assert len(clf.positives[1]) == 2  # frames 2-3 only
+    assert len(clf.negatives[1]) == 4  # frames 4-7: never the left-out done frames 0-1

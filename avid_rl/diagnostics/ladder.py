@@ -65,6 +65,10 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
                          f"{list(RUNGS)}")
     if int(d.trials) < 1:
         raise ValueError(f"diagnose.trials must be >= 1, got {d.trials}")
+    sources = list(d.get("privileged_positives", ROBOT_DATASETS))
+    if not sources or any(s not in ROBOT_DATASETS for s in sources):
+        raise ValueError(f"diagnose.privileged_positives: {sources!r}; choose one or both of "
+                         f"{list(ROBOT_DATASETS)}")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -99,6 +103,8 @@ def stage_labels(frames: Any) -> torch.Tensor:
 
 
 APPROACH = "ladder_approach"  # float [N, S+1]: the soft approach label of each frame (0: none)
+POSITIVE_OK = "ladder_positive_ok"  # bool [N]: the frame's dataset may give positives
+ROBOT_DATASETS = ("robot_random", "robot_demos")
 
 
 def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
@@ -128,7 +134,7 @@ def _robot_frames(data: dict[str, Any]) -> list[Any]:
     from avid_rl.data.storage import FrameDataset
 
     return [FrameDataset.load(data[name]["path"]).frames.to_tensordict()
-            for name in ("robot_random", "robot_demos")]
+            for name in ROBOT_DATASETS]
 
 
 def split_by_episode(frames: Any, every: int = HELD_OUT_EVERY) -> tuple[Any, Any]:
@@ -141,15 +147,19 @@ def privileged_splits(cfg: DictConfig, data: dict[str, Any]) -> tuple[Any, list[
     """(train frames, [held-out frames per robot dataset]) for the privileged classifiers:
     the random data and the scripted robot demos split by episode, the demos' frames
     carrying their soft approach labels (``APPROACH``) where
-    ``classifier.train.approach_positives`` asks for them."""
+    ``classifier.train.approach_positives`` asks for them, and only the datasets
+    ``diagnose.privileged_positives`` names giving positives (``POSITIVE_OK``)."""
     random_frames, demos = _robot_frames(data)
     train_cfg = cfg.classifier.train
     num_stages = int(cfg.task.num_stages)
+    sources = list(cfg.diagnose.get("privileged_positives", ROBOT_DATASETS))
+    window = int(train_cfg.get("approach_positives", 0)) if "robot_demos" in sources else 0
     demos.set(APPROACH, approach_labels(
-        demos, num_stages, int(train_cfg.get("approach_positives", 0)),
-        float(train_cfg.get("approach_decay", 1.0)),
+        demos, num_stages, window, float(train_cfg.get("approach_decay", 1.0)),
         float(train_cfg.get("approach_scale", 1.0))))
     random_frames.set(APPROACH, torch.zeros(random_frames.shape[0], num_stages + 1))
+    for name, frames in zip(ROBOT_DATASETS, (random_frames, demos), strict=True):
+        frames.set(POSITIVE_OK, torch.full((frames.shape[0],), name in sources))
     splits = [split_by_episode(f) for f in (random_frames, demos)]
     return torch.cat([t for t, _ in splits]), [h for _, h in splits if h.shape[0]]
 
@@ -258,11 +268,14 @@ def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> An
     labels = stage_labels(frames)
     soft = frames.get(APPROACH) if APPROACH in frames.keys() else torch.zeros(labels.shape)
     soft = torch.where(labels, torch.zeros_like(soft), soft)  # a done frame stays hard
+    # a done frame of a dataset that gives no positives is no negative either: left out
+    may_be_positive = (frames.get(POSITIVE_OK) if POSITIVE_OK in frames.keys()
+                       else torch.ones(labels.shape[0], dtype=torch.bool))
     pixels = frames.get(keys.PIXELS)
     g = torch.Generator().manual_seed(int(cfg.seed))
     for s in range(labels.shape[1]):
         approach = soft[:, s] > 0
-        pos = labels[:, s].nonzero().squeeze(-1)
+        pos = (labels[:, s] & may_be_positive).nonzero().squeeze(-1)
         neg = (~labels[:, s] & ~approach).nonzero().squeeze(-1)
         if len(neg) > 4000:  # plenty of negatives: keep memory flat
             neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
