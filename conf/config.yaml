@@ -129,6 +129,10 @@ diagnose:
   trials: 20
   videos: 2
   from_run: null  # a finished main-job run folder: rung 4 evaluates it instead of training
+  # the robot datasets whose frames where a stage holds are rung 2's positives (every frame
+  # where it does not stays a negative); [robot_random] leaves out the scripted demos'
+  # positives, which gather by the machine's slot (docs/diagnose.md)
+  privileged_positives: [robot_random, robot_demos]
 
 hydra:
   run:
