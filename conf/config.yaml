@@ -133,6 +133,10 @@ diagnose:
   # where it does not stays a negative); [robot_random] leaves out the scripted demos'
   # positives, which gather by the machine's slot (docs/diagnose.md)
   privileged_positives: [robot_random, robot_demos]
+  # where each try of the privileged rungs (1-2) starts: a setting of the task (e.g.
+  # coffee's gripper_around_cup, the open fingers at the cup) to ask whether the reward
+  # finishes a stage from near it; AVID's rungs always start as its evaluation does
+  start: default
 
 hydra:
   run:

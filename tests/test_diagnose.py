@@ -49,6 +49,8 @@ def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
     ("diagnose.trials=0", "diagnose.trials"),
     ("diagnose.privileged_positives=[robot_dreams]", "privileged_positives"),
     ("diagnose.privileged_positives=[]", "privileged_positives"),
+    ("diagnose.start=on_the_moon", "diagnose.start"),
+    ("diagnose.start=gripper_around_cup", "privileged rungs only"),
 ])
 def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
                                                 match: str) -> None:
@@ -127,3 +129,19 @@ def test_privileged_positives_leave_out_the_done_frames_of_a_dataset_not_named(t
     clf = privileged_classifiers(cfg, frames, encode)
     assert len(clf.positives[1]) == 2  # frames 2-3 only
     assert len(clf.negatives[1]) == 4  # frames 4-7: never the left-out done frames 0-1
+
+
+def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
+    """``diagnose.start`` names the setting each try of rungs 1-2 starts from: with coffee's
+    ``gripper_around_cup`` the open fingers start at the standing cup."""
+    from avid_rl.diagnostics.ladder import _eval_env
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT
+
+    cfg = ladder_cfg(tmp_path, "task=coffee", "diagnose.start=gripper_around_cup",
+                     "diagnose.rungs=[privileged_reward]")
+    env = _eval_env(cfg, str(cfg.diagnose.start))
+    env.reset()
+    task, physics = env.env.composer_env.task, env.env.composer_env.physics
+    tcp, cup = task.embodiment.ee_pos(physics), task.cup.bottom_pos(physics)
+    assert abs(tcp[0] - cup[0]) < 0.02 and abs(tcp[1] - cup[1]) < 0.02
+    assert abs(tcp[2] - cup[2] - CUP_GRASP_HEIGHT) < 0.03

@@ -69,6 +69,16 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     if not sources or any(s not in ROBOT_DATASETS for s in sources):
         raise ValueError(f"diagnose.privileged_positives: {sources!r}; choose one or both of "
                          f"{list(ROBOT_DATASETS)}")
+    start = str(d.get("start", "default"))
+    from avid_rl.sim import settings_for
+
+    if start not in settings_for(str(cfg.task.name)):
+        raise ValueError(f"diagnose.start={start!r}: not a setting of task "
+                         f"{cfg.task.name!r}; choose from {settings_for(str(cfg.task.name))}")
+    if start != "default" and set(rungs) - {"sim_planning", "privileged_reward"}:
+        raise ValueError(f"diagnose.start={start!r} moves the start of the privileged rungs "
+                         f"only; AVID's rungs keep its evaluation's start: run it with "
+                         f"diagnose.rungs=[sim_planning,privileged_reward] or a part of it")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -87,12 +97,13 @@ def _ladder_algorithm(cfg: DictConfig) -> Any:
     return algo
 
 
-def _eval_env(cfg: DictConfig) -> Any:
-    """The robot env AVID's evaluation uses (same seed), behind the stage machine's Env."""
+def _eval_env(cfg: DictConfig, setting: str = "default") -> Any:
+    """The robot env AVID's evaluation uses (same seed), behind the stage machine's Env;
+    ``setting`` is where each try starts (``diagnose.start``, the privileged rungs only)."""
     from avid_rl.envs.avid_env import make_env
     from avid_rl.runs.components import SimRobot
 
-    return SimRobot(make_env(cfg, "robot", seed=int(cfg.seed) + 1))
+    return SimRobot(make_env(cfg, "robot", setting=setting, seed=int(cfg.seed) + 1))
 
 
 # ------------------------------------------------------------------------ labelled frames
@@ -226,7 +237,7 @@ def rung_sim_planning(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str,
                      warm_start=bool(p.get("warm_start", True)),
                      reward_on=str(p.get("reward_on", "all")),
                      action_repeat=int(p.get("action_repeat", 1)), seed=int(cfg.seed))
-    env = _eval_env(cfg)
+    env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
     policy = SimPlanningPolicy(env, planner)
     try:
         result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out,
@@ -310,7 +321,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     alpha = float(cfg.algorithm.alpha)
     pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
     wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
-    env = _eval_env(cfg)
+    env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
     policy = LatentStagePolicy(model, clf, build_planner(cfg, world_model), env.action_dim)
     result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out, task=cfg.task.name,
                              desc="ladder: privileged reward")
