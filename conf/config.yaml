@@ -137,6 +137,15 @@ diagnose:
   # coffee's gripper_around_cup, the open fingers at the cup) to ask whether the reward
   # finishes a stage from near it; AVID's rungs always start as its evaluation does
   start: default
+  # rung 2 only: a pose on the way to a stage, planned to first (a privileged classifier of
+  # it, then the stage's own): null, or coffee's at_cup (the open fingers around the
+  # standing cup before stage 1's grasp) to ask whether a nearer goal carries the approach
+  waypoint: null
+  # how the waypoint enters the planner's reward: null = two legs (its classifier until it
+  # passes alpha, then the stage's); w in (0, 1) = one reward, log(C_stage + w C_waypoint)
+  waypoint_weight: null
+  # the waypoint's C above which it counts as passed (null: algorithm.alpha)
+  waypoint_alpha: null
 
 hydra:
   run:

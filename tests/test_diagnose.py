@@ -145,3 +145,162 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
     tcp, cup = task.embodiment.ee_pos(physics), task.cup.bottom_pos(physics)
     assert abs(tcp[0] - cup[0]) < 0.02 and abs(tcp[1] - cup[1]) < 0.02
     assert abs(tcp[2] - cup[2] - CUP_GRASP_HEIGHT) < 0.03
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["diagnose.waypoint=teleport"], "diagnose.waypoint='teleport'"),
+    (["task=cup_retrieval", "diagnose.waypoint=at_cup"], "not of task 'cup_retrieval'"),
+    (["diagnose.rungs=[sim_planning]", "diagnose.waypoint=at_cup"], "add privileged_reward"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_weight=1.5"], "waypoint_weight=1.5"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_alpha=0"], "waypoint_alpha=0"),
+])
+def test_bad_waypoint_fails_before_writing(tmp_path: Path, overrides, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        run_job(ladder_cfg(tmp_path, *overrides))
+    assert not (tmp_path / "run").exists() and not (tmp_path / "cache").exists()
+
+
+def _cup_state(ee, cup=(0.0, 0.0, 0.0), upright=1.0, grasped=0.0):
+    import torch
+
+    return {"ee_pos": torch.tensor(ee), "cup_pos": torch.tensor(cup),
+            "cup_upright": torch.tensor([upright]), "cup_grasped": torch.tensor([grasped])}
+
+
+def test_waypoint_labels_hold_for_open_fingers_around_the_standing_cup_only():
+    import torch
+    from tensordict import TensorDict
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import waypoint_labels
+
+    states = [_cup_state([0.01, 0.0, 0.05]),            # around the cup: holds
+              _cup_state([0.01, 0.0, 0.05], grasped=1.0),  # holding it: the stage, not this
+              _cup_state([0.05, 0.0, 0.05]),            # 5 cm off its axis
+              _cup_state([0.0, 0.0, 0.12]),             # above its rim
+              _cup_state([0.0, 0.0, 0.05], upright=0.5)]   # the cup toppled
+    frames = TensorDict({keys.STATE: TensorDict(
+        {k: torch.stack([s[k] for s in states]) for k in states[0]}, [5])}, [5])
+    assert waypoint_labels(frames, "at_cup").tolist() == [True, False, False, False, False]
+    with pytest.raises(ValueError, match="unknown waypoint"):
+        waypoint_labels(frames, "teleport")
+
+
+def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
+    """Each segment towards the waypoint's stage plans on log C_waypoint until C_waypoint
+    > α, then on the stage's own C for the rest of the segment; other stages never see it."""
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import WaypointStagePolicy
+
+    class Scores:  # C: the given values in turn; log C: a tag naming the classifier
+        def __init__(self, tag: float, probs: list[float]) -> None:
+            self.tag, self.probs = tag, list(probs)
+
+        def prob(self, latent, stage):
+            return torch.tensor([self.probs.pop(0)])
+
+        def log_prob(self, latent, stage):
+            return torch.full(latent.shape[:-1], self.tag)
+
+    class Planner:
+        def __init__(self) -> None:
+            self.rewards, self.resets = [], 0
+
+        def reset(self) -> None:
+            self.resets += 1
+
+        def plan(self, latent, reward):
+            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
+            return torch.zeros(4)
+
+    planner = Planner()
+    policy = WaypointStagePolicy(None, Scores(1.0, []), planner, 4,
+                                 Scores(-1.0, [0.1, 0.5, 0.9, 0.2]), "at_cup", stage=1,
+                                 alpha=0.8)
+    state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
+    pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
+    policy.reset()
+    for _ in range(4):
+        policy.act(pixels, state, 1)
+    assert planner.rewards == [-1.0, -1.0, 1.0, 1.0]  # two steps to the waypoint, then C_1
+    policy.reset()
+    policy.act(pixels, state, 2)  # another stage: its own C at once
+    policy.reset()
+    policy.act(pixels, state, 1)  # a new segment towards stage 1: the waypoint again
+    assert planner.rewards[4:] == [1.0, -1.0]
+    assert policy.counts == {"segments": 2, "passed": 1, "passed_truly": 1}
+    assert planner.resets == 4  # every segment, and once more on passing the waypoint
+
+
+def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
+    """``waypoint_weight=w``: the planner's reward for the stage is log(C_stage + w
+    C_waypoint), every other stage's is its own log C, and C > α still reads C_stage."""
+    import math
+
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import WaypointStagePolicy
+
+    class Fixed:  # the same C everywhere
+        def __init__(self, p: float) -> None:
+            self.p = p
+
+        def prob(self, latent, stage):
+            return torch.tensor([self.p])
+
+        def log_prob(self, latent, stage):
+            return torch.full(latent.shape[:-1], math.log(self.p))
+
+    class Planner:
+        def __init__(self) -> None:
+            self.rewards: list[float] = []
+
+        def reset(self) -> None:
+            pass
+
+        def plan(self, latent, reward):
+            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
+            return torch.zeros(4)
+
+    planner = Planner()
+    policy = WaypointStagePolicy(None, Fixed(0.01), planner, 4, Fixed(0.5), "at_cup",
+                                 stage=1, alpha=0.8, weight=0.1)
+    state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
+    pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
+    policy.reset()
+    policy.act(pixels, state, 1)
+    policy.act(pixels, state, 2)
+    assert planner.rewards == pytest.approx([math.log(0.01 + 0.1 * 0.5), math.log(0.01)])
+    assert policy.prob(pixels, state, 1) == pytest.approx(0.01)  # the stage's own C
+
+
+def test_closest_to_cup_records_each_trials_nearest_approach_during_stage_one():
+    import torch
+
+    from avid_rl.diagnostics.ladder import ClosestToCup
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT
+
+    class Still:
+        def reset(self) -> None:
+            pass
+
+        def reseed(self, seed: int) -> None:
+            pass
+
+        def prob(self, pixels, state, stage):
+            return 0.0
+
+        def act(self, pixels, state, stage):
+            return torch.zeros(4)
+
+    tracked = ClosestToCup(Still())
+    g = CUP_GRASP_HEIGHT
+    for trial in ([(0.3, 1), (0.1, 1), (0.0, 2)], [(0.05, 1)]):
+        tracked.reseed(0)
+        for dz, stage in trial:  # stage 2's steps do not count
+            tracked.act(None, _cup_state([0.0, 0.0, g + dz]), stage)
+    assert tracked.closest == pytest.approx([0.1, 0.05])
+    assert "median 0.075 m" in tracked.summary() and "in 0 of 2" in tracked.summary()

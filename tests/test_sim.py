@@ -436,23 +436,27 @@ def test_grip_beside_cup_starts_the_closed_fingers_next_to_the_standing_cup():
         assert task.cup.axis_up(physics) > 0.99
 
 
-def test_grip_over_cup_starts_the_closed_fingers_above_the_standing_cup():
-    """``grip_over_cup`` (opt-in for random data) starts the fingers closed on nothing
-    just over the standing cup, pads above its rim: the near miss rung 2's planner stops
-    on. Nothing is held, the cup stands and no stage is done at the start."""
+@pytest.mark.parametrize("setting, closed", [("grip_over_cup", True),
+                                             ("hover_over_cup", False)])
+def test_over_cup_settings_start_the_fingers_above_the_standing_cup(setting, closed):
+    """``grip_over_cup`` / ``hover_over_cup`` (opt-in for random data) start the fingers
+    closed on nothing / open just over the standing cup, pads above its rim: the near
+    misses rung 2's planner stops on. Nothing is held, the cup stands and no stage is done
+    at the start."""
     from avid_rl.sim.props import CUP_HEIGHT
     from avid_rl.sim.tasks.coffee import OVER_CUP_XY
 
-    assert "grip_over_cup" in settings_for("coffee")
-    assert "grip_over_cup" not in settings_for("coffee", opt_in=False)
-    env = make_composer_env("coffee", "robot", setting="grip_over_cup", random_state=3)
+    assert setting in settings_for("coffee")
+    assert setting not in settings_for("coffee", opt_in=False)
+    env = make_composer_env("coffee", "robot", setting=setting, random_state=3)
     for _ in range(5):
         env.reset()
         task, physics = env.task, env.physics
         ee, cup = task.embodiment.ee_pos(physics), task.cup.bottom_pos(physics)
         assert np.all(np.abs(ee[:2] - cup[:2]) <= OVER_CUP_XY + 0.005), (ee, cup)
         assert CUP_HEIGHT + 0.01 < ee[2] - cup[2] < CUP_HEIGHT + 0.16, (ee, cup)
-        assert task.embodiment.grip(physics) > 0.9  # closed on nothing
+        grip = task.embodiment.grip(physics)
+        assert grip > 0.9 if closed else grip < 0.1  # closed on nothing, or open
         assert not task.embodiment.holding_cup(physics) and task.stage == 0
         assert task.cup.axis_up(physics) > 0.99
 

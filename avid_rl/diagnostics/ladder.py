@@ -11,7 +11,9 @@ predicates, the same forward/reset tries, the same trial seeds, 95 % Wilson inte
    stage classifiers trained on the simulator's stage labels of all robot frames: the reward
    is as good as a latent classifier can be. Diagnostic only; never one of AVID's rows.
    With ``classifier.train.approach_positives`` > 0 they also take AVID's soft approach
-   labels, on the scripted robot demos' frames before each stage's onset.
+   labels, on the scripted robot demos' frames before each stage's onset. With
+   ``diagnose.waypoint=at_cup`` (coffee) stage 1 is planned in two legs: first towards a
+   privileged classifier of the open fingers around the standing cup, then towards C_1.
 3. ``oracle_translation`` — all of AVID (Algorithm 1 with the sim oracle, then evaluation)
    with ``translator=oracle`` (perfect translation).
 4. ``avid`` — AVID with the configured translator.
@@ -79,6 +81,26 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
         raise ValueError(f"diagnose.start={start!r} moves the start of the privileged rungs "
                          f"only; AVID's rungs keep its evaluation's start: run it with "
                          f"diagnose.rungs=[sim_planning,privileged_reward] or a part of it")
+    waypoint = d.get("waypoint")
+    if waypoint is not None:
+        if str(waypoint) not in WAYPOINTS:
+            raise ValueError(f"diagnose.waypoint={waypoint!r}: choose one of "
+                             f"{sorted(WAYPOINTS)} or null")
+        task = WAYPOINTS[str(waypoint)]["task"]
+        if str(cfg.task.name) != task:
+            raise ValueError(f"diagnose.waypoint={waypoint!r} is a waypoint of task {task!r}, "
+                             f"not of task {cfg.task.name!r}")
+        weight = d.get("waypoint_weight")
+        if weight is not None and not 0.0 < float(weight) < 1.0:
+            raise ValueError(f"diagnose.waypoint_weight={weight!r}: the waypoint's worth "
+                             f"against the stage's, in (0, 1), or null for two legs")
+        wp_alpha = d.get("waypoint_alpha")
+        if wp_alpha is not None and not 0.0 < float(wp_alpha) < 1.0:
+            raise ValueError(f"diagnose.waypoint_alpha={wp_alpha!r}: the waypoint's C that "
+                             f"counts as passed, in (0, 1), or null for algorithm.alpha")
+        if "privileged_reward" not in rungs:
+            raise ValueError(f"diagnose.waypoint={waypoint!r} plans rung 2's stage 1 in two "
+                             f"legs; add privileged_reward to diagnose.rungs or drop it")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -139,6 +161,167 @@ def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
         s = int(marks[i])
         out[near, s] = torch.maximum(out[near, s], label)
     return out
+
+
+# Waypoints of rung 2 (``diagnose.waypoint``): a pose on the way to a stage, which a
+# privileged classifier scores so the planner has a nearer goal before the stage's own
+WAYPOINTS = {
+    "at_cup": {"task": "coffee", "stage": 1,
+               "what": "the open fingers around the standing cup, not holding it (reach's "
+                       "stage 1, from where rung 2 lifts the cup)"},
+}
+
+
+def waypoint_labels(frames: Any, waypoint: str) -> torch.Tensor:
+    """bool ``[N]``: the frames where ``waypoint`` holds, from their simulator state."""
+    from avid_rl.sim.tasks.reach import fingers_at_cup
+
+    if waypoint not in WAYPOINTS:
+        raise ValueError(f"unknown waypoint {waypoint!r}; choose from {sorted(WAYPOINTS)}")
+    st = frames.get(keys.STATE)
+    at = fingers_at_cup(st.get("ee_pos").numpy(), st.get("cup_pos").numpy(),
+                        st.get("cup_upright").reshape(-1).numpy())
+    held = st.get("cup_grasped").reshape(-1) > 0.5
+    return torch.as_tensor(at) & ~held
+
+
+def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Callable) -> Any:
+    """One privileged classifier (head 1) of ``waypoint`` on robot frames: its frames are
+    the positives, all others (at most 4,000) the negatives; ``classifier.build`` sizes it."""
+    from hydra.utils import instantiate
+
+    clf = instantiate(cfg.classifier.build, num_stages=1)
+    clf.other_positives_as_negatives = False
+    labels = waypoint_labels(frames, waypoint)
+    if not bool(labels.any()):
+        raise ValueError(f"diagnose.waypoint={waypoint!r}: no robot frame holds it, so rung 2 "
+                         f"has no positives for it")
+    pixels = frames.get(keys.PIXELS)
+    neg = (~labels).nonzero().squeeze(-1)
+    g = torch.Generator().manual_seed(int(cfg.seed))
+    if len(neg) > 4000:
+        neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
+    clf.add_positives(1, pixels[labels])
+    clf.add_negatives(1, pixels[neg])
+    clf.fit(encode=encode, steps=int(cfg.classifier.train.steps), stages=[1])
+    return clf
+
+
+class _WithWaypoint:
+    """C_stage's log-probability as ``log(C_stage + w C_waypoint)``: the planner's reward
+    for ``stage`` with a waypoint worth ``w`` of the stage (the stage's C alone elsewhere)."""
+
+    def __init__(self, classifiers: Any, waypoint: Any, stage: int, weight: float) -> None:
+        self.classifiers, self.waypoint = classifiers, waypoint
+        self.stage, self.log_weight = int(stage), math.log(weight)
+
+    def log_prob(self, latents: torch.Tensor, stage: int) -> torch.Tensor:
+        own = self.classifiers.log_prob(latents, stage)
+        if int(stage) != self.stage:
+            return own
+        return torch.logaddexp(own, self.log_weight + self.waypoint.log_prob(latents, 1))
+
+
+class WaypointStagePolicy(LatentStagePolicy):
+    """AVID's latent policy with a waypoint before one stage, in one of two ways.
+
+    ``weight=None`` (two legs): each MPC segment towards ``stage`` first plans on
+    ``log C_waypoint`` until C_waypoint > α, then on the stage's own classifier for the
+    rest of the segment. ``weight=w``: one reward, ``log(C_stage + w C_waypoint)``, so the
+    waypoint pulls where the stage's C is flat and the stage's C wins where it rises. The
+    stop test always reads the stage's own C. Counts the segments, the ones that passed
+    the waypoint by its classifier and, from the simulator's state (a diagnostic only,
+    never a decision), those where it truly held."""
+
+    def __init__(self, model: Any, classifiers: Any, planner: Any, action_dim: int,
+                 waypoint: Any, waypoint_name: str, stage: int, alpha: float,
+                 weight: float | None = None) -> None:
+        super().__init__(model, classifiers, planner, action_dim)
+        self.waypoint, self.waypoint_name = waypoint, waypoint_name
+        self.stage, self.alpha = int(stage), float(alpha)
+        self.weight = None if weight is None else float(weight)
+        if self.weight is not None:
+            self.classifiers = _WithWaypoint(classifiers, waypoint, stage, self.weight)
+            self.scores = classifiers  # the stop test's C: the stage's own
+        self.passed: bool | None = None  # None: no step of this segment yet
+        self.counts = {"segments": 0, "passed": 0, "passed_truly": 0}
+
+    def reset(self) -> None:
+        super().reset()
+        self.passed = None
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        from avid_rl.learning.stagewise import classifier_prob
+
+        scores = self.scores if self.weight is not None else self.classifiers
+        return classifier_prob(scores, self._latent(pixels, state), stage)
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        if stage == self.stage and not self.passed:
+            from avid_rl.learning.stagewise import classifier_prob, plan_action
+
+            if self.passed is None:
+                self.counts["segments"] += 1
+            latent = self._latent(pixels, state)
+            if classifier_prob(self.waypoint, latent, 1) <= self.alpha:
+                self.passed = False
+                if self.weight is None:
+                    return plan_action(self.planner, self.waypoint, latent, 1,
+                                       self.action_dim)
+            else:
+                self.passed = True
+                self.counts["passed"] += 1
+                self.counts["passed_truly"] += int(self._holds(state))
+                if self.weight is None:
+                    self.planner.reset()  # the stage's goal: plan afresh, no warm start
+        return super().act(pixels, state, stage)
+
+    def _holds(self, state: dict[str, Any]) -> bool:
+        from tensordict import TensorDict
+
+        one = TensorDict({keys.STATE: TensorDict(
+            {k: torch.as_tensor(state[k]).reshape(1, -1)
+             for k in ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")}, [1])}, [1])
+        return bool(waypoint_labels(one, self.waypoint_name)[0])
+
+
+class ClosestToCup:
+    """A rung-2 policy, unchanged, that records from the simulator's state (a diagnostic
+    only, never a decision) how close each trial's tcp comes to the cup's grasp point
+    while the policy works towards stage 1 (``closest``, m, one entry a trial): how far the
+    approach carries the fingers when the stage is not done."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+        self.closest: list[float] = []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def reseed(self, seed: int) -> None:
+        self.policy.reseed(seed)  # a trial starts
+        self.closest.append(float("inf"))
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        return self.policy.prob(pixels, state, stage)
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        from avid_rl.sim.props import CUP_GRASP_HEIGHT
+
+        if stage == 1 and self.closest and "cup_pos" in state:
+            grasp = torch.as_tensor(state["cup_pos"]).reshape(-1)[:3] + torch.tensor(
+                [0.0, 0.0, CUP_GRASP_HEIGHT])
+            tcp = torch.as_tensor(state["ee_pos"]).reshape(-1)[:3]
+            self.closest[-1] = min(self.closest[-1], float((tcp - grasp).norm()))
+        return self.policy.act(pixels, state, stage)
+
+    def summary(self) -> str:
+        if not self.closest:
+            return "no trial"
+        near = sum(d <= 0.02 for d in self.closest)
+        return (f"the tcp's closest to the cup's grasp point in a trial (stage 1): median "
+                f"{np.median(self.closest):.3f} m, within 2 cm in {near} of "
+                f"{len(self.closest)}")
 
 
 def _robot_frames(data: dict[str, Any]) -> list[Any]:
@@ -322,14 +505,52 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
     wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
     env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
-    policy = LatentStagePolicy(model, clf, build_planner(cfg, world_model), env.action_dim)
-    result = evaluate_policy(env, policy, _ladder_algorithm(cfg), out, task=cfg.task.name,
-                             desc="ladder: privileged reward")
+    planner = build_planner(cfg, world_model)
+    waypoint = cfg.diagnose.get("waypoint")
+    explain: dict[str, Any] = {}
+    if waypoint is None:
+        policy = LatentStagePolicy(model, clf, planner, env.action_dim)
+    else:
+        waypoint = str(waypoint)
+        wp_clf = waypoint_classifier(cfg, train, waypoint, model.encode)
+        wp_pr = precision_recall_table(
+            wp_clf.prob, held_latents,
+            torch.stack([~waypoint_labels(held_all, waypoint),
+                         waypoint_labels(held_all, waypoint)], -1), alpha)[0]
+        weight = cfg.diagnose.get("waypoint_weight")
+        wp_alpha = cfg.diagnose.get("waypoint_alpha")
+        wp_alpha = alpha if wp_alpha is None else float(wp_alpha)
+        policy = WaypointStagePolicy(model, clf, planner, env.action_dim, wp_clf, waypoint,
+                                     WAYPOINTS[waypoint]["stage"], wp_alpha,
+                                     None if weight is None else float(weight))
+        explain["waypoint"] = {"name": waypoint, "held_out_pr": wp_pr, "counts": policy.counts}
+    tracked = ClosestToCup(policy) if "cup_pos" in _state_keys(env) else None
+    result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
+                             task=cfg.task.name, desc="ladder: privileged reward")
     errs = ", ".join(f"k={k.split('_')[-1]} {v:.2f}" for k, v in wm_err.items()
                      if k.startswith("rel_err"))
-    return result, {"world_model": wm_err, "held_out_pr": pr,
-                    "text": f"open-loop latent error / latent variance: {errs}; held-out "
-                            f"episodes at α={alpha}: {_pr_text(pr)}"}
+    text = (f"open-loop latent error / latent variance: {errs}; held-out episodes at "
+            f"α={alpha}: {_pr_text(pr)}")
+    if waypoint is not None:
+        c, wp = policy.counts, explain["waypoint"]["held_out_pr"]
+        how = ("two legs" if policy.weight is None
+               else f"reward log(C_{policy.stage} + {policy.weight:g} C_waypoint)")
+        text += (f"; waypoint {waypoint} before stage {policy.stage}, {how}, passed at "
+                 f"C_waypoint > {policy.alpha:g} (held-out P at α "
+                 f"{wp['precision']:.2f} R {wp['recall']:.2f}, n+={wp['positives']}): passed "
+                 f"by its classifier in {c['passed']} of {c['segments']} segments, truly "
+                 f"there in {c['passed_truly']}")
+
+    if tracked is not None:
+        text += f"; {tracked.summary()}"
+        explain["closest_to_cup_m"] = tracked.closest
+    return result, {"world_model": wm_err, "held_out_pr": pr, **explain, "text": text}
+
+
+def _state_keys(env: Any) -> set[str]:
+    """The privileged state entries the eval env reports (which props it has)."""
+    spec = env.base.composer_env.task.privileged_spec()
+    return set(spec)
 
 
 def _attempt_stats(path: Path, alpha: float) -> dict[str, Any]:

@@ -35,7 +35,7 @@ from avid_rl.planners.base import check_cem_sizes, trial_seed
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
 from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN, PAD_BELOW_TCP
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
-from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT, AT_CUP_RADIUS
+from avid_rl.sim.tasks.reach import fingers_at_cup
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
@@ -204,11 +204,8 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         return (up >= UPRIGHT_COS) & (cup[..., 2] >= z - 0.006) & (cup[..., 2] <= z + 0.015)
 
     if task_name == "reach":
-        lo, hi = AT_CUP_HEIGHT
-        rel_z = ee[..., 2] - cup[..., 2]
-        at_cup = ((_xy(ee, cup) <= AT_CUP_RADIUS) & (rel_z >= lo) & (rel_z <= hi)
-                  & (up >= UPRIGHT_COS))
-        return np.stack([at_cup, _above_button(ee, q["button_top"])], axis=-1)
+        return np.stack([fingers_at_cup(ee, cup, up), _above_button(ee, q["button_top"])],
+                        axis=-1)
     if task_name == "coffee":
         slot, top = q["slot_pos"], q["button_top"]
         picked = held & (cup[..., 2] >= lift_height)

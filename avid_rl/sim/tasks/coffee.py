@@ -24,8 +24,9 @@ class CoffeeTask(AvidTask):
 
     NAME = "coffee"
     SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
-                "gripper_around_cup", "grip_beside_cup", "grip_over_cup")
-    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup", "grip_over_cup")
+                "gripper_around_cup", "grip_beside_cup", "grip_over_cup", "hover_over_cup")
+    OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup", "grip_over_cup",
+                       "hover_over_cup")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -63,7 +64,7 @@ class CoffeeTask(AvidTask):
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
         if self.setting in ("default", "arm_low", "gripper_around_cup", "grip_beside_cup",
-                            "grip_over_cup"):
+                            "grip_over_cup", "hover_over_cup"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
@@ -73,7 +74,7 @@ class CoffeeTask(AvidTask):
                 ee = self._around_cup_start(np.asarray(xy), random_state)
             elif self.setting == "grip_beside_cup":
                 ee = self._beside_cup_start(np.asarray(xy), random_state)
-            elif self.setting == "grip_over_cup":
+            elif self.setting in ("grip_over_cup", "hover_over_cup"):
                 ee = self._over_cup_start(np.asarray(xy), random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
@@ -127,7 +128,10 @@ class CoffeeTask(AvidTask):
         (within OVER_CUP_XY of its axis, the pads OVER_CUP_Z above its rim), so random
         segments hold the other near miss rung 2's planner stops on: closed on nothing a
         few centimetres above the cup, which from this camera differs from the cup held
-        at that height by the cup's own few pixels (``docs/diagnose.md``)."""
+        at that height by the cup's own few pixels (``docs/diagnose.md``).
+        ``hover_over_cup`` starts the fingers open there instead: the hover that a planner
+        on the open fingers around the cup (rung 2's ``at_cup`` waypoint) stops in, which
+        from this camera looks like the fingers around it."""
         xy = cup_xy + random_state.uniform(-OVER_CUP_XY, OVER_CUP_XY, 2)
         return np.array([*xy, CUP_HEIGHT + PAD_BELOW_TCP + random_state.uniform(*OVER_CUP_Z)])
 

@@ -20,6 +20,19 @@ AT_CUP_HEIGHT = (0.03, 0.08)  # ... and this high (m) above its bottom (the 8 cm
 #                               the open fingers around it: coffee's grasp pose, no grasp
 
 
+def fingers_at_cup(ee: np.ndarray, cup: np.ndarray, upright: np.ndarray) -> np.ndarray:
+    """``reach``'s stage 1 from quantities, element-wise over leading axes: the tcp ``ee``
+    ``[..., 3]`` within AT_CUP_RADIUS of the axis of the cup standing at ``cup`` (its
+    bottom, ``[..., 3]``) and AT_CUP_HEIGHT above it, the cup upright (``upright``: the
+    cosine of its axis to vertical, ``[...]``). The one place this predicate is written:
+    the task, the sim planner's predicted states and the ladder's waypoint labels read it."""
+    ee, cup, upright = np.asarray(ee), np.asarray(cup), np.asarray(upright)
+    lo, hi = AT_CUP_HEIGHT
+    rel_z = ee[..., 2] - cup[..., 2]
+    return ((np.linalg.norm(ee[..., :2] - cup[..., :2], axis=-1) <= AT_CUP_RADIUS)
+            & (rel_z >= lo) & (rel_z <= hi) & (upright >= UPRIGHT_COS))
+
+
 class ReachTask(CoffeeTask):
     """The fingers around the upright cup (coffee's grasp pose, without the grasp), then
     above the machine's button (coffee's last stage)."""
@@ -31,10 +44,6 @@ class ReachTask(CoffeeTask):
     FINAL_STAGES = ("above_button",)
 
     def stage_predicates(self, physics) -> np.ndarray:
-        cup = self.cup.bottom_pos(physics)
-        ee = self.embodiment.ee_pos(physics)
-        lo, hi = AT_CUP_HEIGHT
-        at_cup = bool(np.linalg.norm(ee[:2] - cup[:2]) <= AT_CUP_RADIUS
-                      and lo <= ee[2] - cup[2] <= hi
-                      and self.cup.axis_up(physics) >= UPRIGHT_COS)
+        at_cup = bool(fingers_at_cup(self.embodiment.ee_pos(physics),
+                                     self.cup.bottom_pos(physics), self.cup.axis_up(physics)))
         return np.array([at_cup, self._above_button(physics)], dtype=bool)
