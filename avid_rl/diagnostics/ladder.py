@@ -99,8 +99,8 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             raise ValueError(f"diagnose.waypoint_alpha={wp_alpha!r}: the waypoint's C that "
                              f"counts as passed, in (0, 1), or null for algorithm.alpha")
         if "privileged_reward" not in rungs:
-            raise ValueError(f"diagnose.waypoint={waypoint!r} plans rung 2's stage 1 in two "
-                             f"legs; add privileged_reward to diagnose.rungs or drop it")
+            raise ValueError(f"diagnose.waypoint={waypoint!r} changes rung 2's planning only; "
+                             f"add privileged_reward to diagnose.rungs or drop it")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -164,12 +164,10 @@ def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
 
 
 # Waypoints of rung 2 (``diagnose.waypoint``): a pose on the way to a stage, which a
-# privileged classifier scores so the planner has a nearer goal before the stage's own
-WAYPOINTS = {
-    "at_cup": {"task": "coffee", "stage": 1,
-               "what": "the open fingers around the standing cup, not holding it (reach's "
-                       "stage 1, from where rung 2 lifts the cup)"},
-}
+# privileged classifier scores so the planner has a nearer goal before the stage's own.
+# at_cup: the open fingers around the standing cup, not holding it (reach's stage 1, from
+# where rung 2 lifts the cup), before coffee's stage 1
+WAYPOINTS = {"at_cup": {"task": "coffee", "stage": 1}}
 
 
 def waypoint_labels(frames: Any, waypoint: str) -> torch.Tensor:
@@ -540,7 +538,6 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                  f"{wp['precision']:.2f} R {wp['recall']:.2f}, n+={wp['positives']}): passed "
                  f"by its classifier in {c['passed']} of {c['segments']} segments, truly "
                  f"there in {c['passed_truly']}")
-
     if tracked is not None:
         text += f"; {tracked.summary()}"
         explain["closest_to_cup_m"] = tracked.closest
