@@ -71,15 +71,11 @@ def main() -> None:
 
     from avid_rl import config_dir, keys
     from avid_rl.diagnostics import ladder
-    from avid_rl.runs.components import LatentModel, to_plain
 
     start = time.time()
     with initialize_config_dir(config_dir(), version_base="1.3"):
         cfg = compose("config", overrides=["preset=quick", *args.overrides])
-    data, world_model = ladder._world_model(cfg)
-    model = LatentModel(world_model, to_plain(cfg.world_model.train), Path(args.out).parent)
-    train, held = ladder.privileged_splits(cfg, data)
-    held_out = torch.cat(held)
+    data, _, model, train, held_out = ladder.privileged_inputs(cfg, Path(args.out).parent)
     clf = ladder.privileged_classifiers(cfg, train, model.encode)
     pixels = held_out.get(keys.PIXELS)
     with torch.no_grad():

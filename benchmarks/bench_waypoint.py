@@ -73,16 +73,12 @@ def main() -> None:
 
     from avid_rl import config_dir, keys
     from avid_rl.diagnostics import ladder
-    from avid_rl.runs.components import LatentModel, to_plain
     from avid_rl.sim.tasks.reach import AT_CUP_HEIGHT
 
     start = time.time()
     with initialize_config_dir(config_dir(), version_base="1.3"):
         cfg = compose("config", overrides=["preset=quick", *args.overrides])
-    data, world_model = ladder._world_model(cfg)
-    model = LatentModel(world_model, to_plain(cfg.world_model.train), Path(args.out).parent)
-    train, held = ladder.privileged_splits(cfg, data)
-    held_out = torch.cat(held)
+    data, _, model, train, held_out = ladder.privileged_inputs(cfg, Path(args.out).parent)
     clf = ladder.waypoint_classifier(cfg, train, "at_cup", model.encode)
 
     def scores_of(frames) -> np.ndarray:

@@ -42,6 +42,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from avid_rl import keys
 from avid_rl.learning.evaluate import EvalResult, LatentStagePolicy, evaluate_policy
+from avid_rl.learning.stagewise import classifier_prob, plan_action
 
 log = logging.getLogger("avid_rl")
 
@@ -249,15 +250,11 @@ class WaypointStagePolicy(LatentStagePolicy):
         self.passed = None
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
-        from avid_rl.learning.stagewise import classifier_prob
-
         scores = self.scores if self.weight is not None else self.classifiers
         return classifier_prob(scores, self._latent(pixels, state), stage)
 
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
         if stage == self.stage and not self.passed:
-            from avid_rl.learning.stagewise import classifier_prob, plan_action
-
             if self.passed is None:
                 self.counts["segments"] += 1
             latent = self._latent(pixels, state)
@@ -283,6 +280,9 @@ class WaypointStagePolicy(LatentStagePolicy):
         return bool(waypoint_labels(one, self.waypoint_name)[0])
 
 
+CUP_FIRST_TASKS = ("coffee", "reach")  # stage 1 is at the standing cup: ClosestToCup's
+
+
 class ClosestToCup:
     """A rung-2 policy, unchanged, that records from the simulator's state (a diagnostic
     only, never a decision) how close each trial's tcp comes to the cup's grasp point
@@ -306,7 +306,7 @@ class ClosestToCup:
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
         from avid_rl.sim.props import CUP_GRASP_HEIGHT
 
-        if stage == 1 and self.closest and "cup_pos" in state:
+        if stage == 1 and self.closest:
             grasp = torch.as_tensor(state["cup_pos"]).reshape(-1)[:3] + torch.tensor(
                 [0.0, 0.0, CUP_GRASP_HEIGHT])
             tcp = torch.as_tensor(state["ee_pos"]).reshape(-1)[:3]
@@ -490,14 +490,24 @@ def _world_model(cfg: DictConfig) -> tuple[dict[str, Any], Any]:
     return data, load_world_model(world_model_phase(cfg, data)["model"])
 
 
-def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
-    from avid_rl.runs.components import LatentModel, build_planner, to_plain
+def privileged_inputs(cfg: DictConfig, scratch: Path) -> tuple[dict[str, Any], Any, Any,
+                                                                  Any, Any]:
+    """What rung 2 and its benchmarks start from: (the datasets, the cached world model,
+    its :class:`~avid_rl.runs.components.LatentModel` (``scratch`` for its files), the
+    privileged classifiers' train frames, their held-out frames of all robot datasets)."""
+    from avid_rl.runs.components import LatentModel, to_plain
 
     data, world_model = _world_model(cfg)
-    model = LatentModel(world_model, to_plain(cfg.world_model.train), out / "unused")
+    model = LatentModel(world_model, to_plain(cfg.world_model.train), scratch)
     train, held = privileged_splits(cfg, data)
+    return data, world_model, model, train, torch.cat(held)
+
+
+def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
+    from avid_rl.runs.components import build_planner
+
+    data, world_model, model, train, held_all = privileged_inputs(cfg, out / "unused")
     clf = privileged_classifiers(cfg, train, model.encode)
-    held_all = torch.cat(held)
     held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
     alpha = float(cfg.algorithm.alpha)
     pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
@@ -511,10 +521,9 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     else:
         waypoint = str(waypoint)
         wp_clf = waypoint_classifier(cfg, train, waypoint, model.encode)
-        wp_pr = precision_recall_table(
-            wp_clf.prob, held_latents,
-            torch.stack([~waypoint_labels(held_all, waypoint),
-                         waypoint_labels(held_all, waypoint)], -1), alpha)[0]
+        at = waypoint_labels(held_all, waypoint)
+        wp_pr = precision_recall_table(wp_clf.prob, held_latents,
+                                       torch.stack([~at, at], -1), alpha)[0]
         weight = cfg.diagnose.get("waypoint_weight")
         wp_alpha = cfg.diagnose.get("waypoint_alpha")
         wp_alpha = alpha if wp_alpha is None else float(wp_alpha)
@@ -522,7 +531,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                                      WAYPOINTS[waypoint]["stage"], wp_alpha,
                                      None if weight is None else float(weight))
         explain["waypoint"] = {"name": waypoint, "held_out_pr": wp_pr, "counts": policy.counts}
-    tracked = ClosestToCup(policy) if "cup_pos" in _state_keys(env) else None
+    tracked = ClosestToCup(policy) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
     errs = ", ".join(f"k={k.split('_')[-1]} {v:.2f}" for k, v in wm_err.items()
@@ -543,11 +552,6 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         explain["closest_to_cup_m"] = tracked.closest
     return result, {"world_model": wm_err, "held_out_pr": pr, **explain, "text": text}
 
-
-def _state_keys(env: Any) -> set[str]:
-    """The privileged state entries the eval env reports (which props it has)."""
-    spec = env.base.composer_env.task.privileged_spec()
-    return set(spec)
 
 
 def _attempt_stats(path: Path, alpha: float) -> dict[str, Any]:
