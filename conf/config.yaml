@@ -139,13 +139,18 @@ diagnose:
   start: default
   # rung 2 only: a pose on the way to a stage, planned to first (a privileged classifier of
   # it, then the stage's own): null, or coffee's at_cup (the open fingers around the
-  # standing cup before stage 1's grasp) to ask whether a nearer goal carries the approach
+  # standing cup before stage 1's grasp) to ask whether a nearer goal carries the approach;
+  # a list is passed in order, e.g. [above_cup,at_cup] (over the cup's rim, then down)
   waypoint: null
-  # how the waypoint enters the planner's reward: null = two legs (its classifier until it
-  # passes alpha, then the stage's); w in (0, 1) = one reward, log(C_stage + w C_waypoint)
+  # how the waypoint enters the planner's reward: null = legs (each waypoint's classifier
+  # until it passes alpha, then the stage's); w in (0, 1) = one reward, log(C_stage + w
+  # C_waypoint), for one waypoint only
   waypoint_weight: null
   # the waypoint's C above which it counts as passed (null: algorithm.alpha)
   waypoint_alpha: null
+  # frames with the open fingers placed by IK near the standing cup (half inside a
+  # waypoint's window) added to the waypoints' classifiers: 0 = the robot data's alone
+  waypoint_frames: 0
 
 hydra:
   run:

@@ -153,6 +153,12 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
     (["diagnose.rungs=[sim_planning]", "diagnose.waypoint=at_cup"], "add privileged_reward"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_weight=1.5"], "waypoint_weight=1.5"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_alpha=0"], "waypoint_alpha=0"),
+    (["diagnose.waypoint=[above_cup,teleport]"], r"\['teleport'\] unknown"),
+    (["diagnose.waypoint=[at_cup,at_cup]"], "names a waypoint twice"),
+    (["diagnose.waypoint=[above_cup,at_cup]", "diagnose.waypoint_weight=0.1"],
+     "planned in legs only"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_frames=-5"], "waypoint_frames=-5"),
+    (["diagnose.waypoint_frames=100"], "name a waypoint"),
 ])
 def test_bad_waypoint_fails_before_writing(tmp_path: Path, overrides, match) -> None:
     with pytest.raises(ValueError, match=match):
@@ -182,8 +188,47 @@ def test_waypoint_labels_hold_for_open_fingers_around_the_standing_cup_only():
     frames = TensorDict({keys.STATE: TensorDict(
         {k: torch.stack([s[k] for s in states]) for k in states[0]}, [5])}, [5])
     assert waypoint_labels(frames, "at_cup").tolist() == [True, False, False, False, False]
+    # above_cup: over the standing cup's axis, the tcp 11-17 cm up (the pads over its rim)
+    assert waypoint_labels(frames, "above_cup").tolist() == [False, False, False, True, False]
     with pytest.raises(ValueError, match="unknown waypoint"):
         waypoint_labels(frames, "teleport")
+
+
+def test_placed_frames_put_half_the_open_fingers_in_a_waypoints_window(tmp_path):
+    """``diagnose.waypoint_frames``' probe set: uint8 frames of the task's camera with the
+    standing cup, every other one inside a named waypoint's window (taken in turn)."""
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import waypoint_labels
+    from avid_rl.diagnostics.placed import near_cup_frames
+
+    cfg = ladder_cfg(tmp_path, "task=coffee")
+    frames = near_cup_frames(cfg, 24, 90_000, ["above_cup", "at_cup"])
+    size = int(cfg.env.image_size)
+    assert frames.get(keys.PIXELS).shape == (24, size, size, 3)
+    assert frames.get(keys.PIXELS).dtype == torch.uint8
+    st = frames.get(keys.STATE)
+    assert bool((st.get("cup_upright") > 0.99).all()) and not bool(st.get("cup_grasped").any())
+    above, at = waypoint_labels(frames, "above_cup"), waypoint_labels(frames, "at_cup")
+    assert above[0::4].float().mean() >= 0.8 and at[2::4].float().mean() >= 0.8  # IK's slack
+    assert not bool((above & at).any())
+    with pytest.raises(ValueError, match="n >= 1"):
+        near_cup_frames(cfg, 0, 90_000, ["at_cup"])
+
+
+def test_rung_two_plans_via_a_waypoint_with_placed_frames(tmp_path):
+    """A smoke rung 2 through a chain of waypoints whose classifiers take placed frames:
+    the ladder reports each waypoint's passes and the placed frames."""
+    out = run_job(ladder_cfg(tmp_path, "task=coffee", "diagnose.rungs=[privileged_reward]",
+                             "diagnose.trials=2", "diagnose.waypoint=[above_cup,at_cup]",
+                             "diagnose.waypoint_frames=40"))
+    md = Path(out["report"]).read_text()
+    assert "above_cup -> at_cup" in md and "with 40 frames placed near the cup" in md
+    rung = [r for r in json.loads((tmp_path / "run" / "ladder.json").read_text())
+            if r["rung"] == "privileged_reward"][0]
+    counts = rung["explain"]["waypoint"]["counts"]
+    assert counts["segments"] >= 2 and set(counts["passed"]) == {"above_cup", "at_cup"}
 
 
 def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
@@ -217,7 +262,7 @@ def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
 
     planner = Planner()
     policy = WaypointStagePolicy(None, Scores(1.0, []), planner, 4,
-                                 Scores(-1.0, [0.1, 0.5, 0.9, 0.2]), "at_cup", stage=1,
+                                 {"at_cup": Scores(-1.0, [0.1, 0.5, 0.9, 0.2])}, stage=1,
                                  alpha=0.8)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
@@ -230,8 +275,56 @@ def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
     policy.reset()
     policy.act(pixels, state, 1)  # a new segment towards stage 1: the waypoint again
     assert planner.rewards[4:] == [1.0, -1.0]
-    assert policy.counts == {"segments": 2, "passed": 1, "passed_truly": 1}
+    assert policy.counts == {"segments": 2, "passed": {"at_cup": 1},
+                             "passed_truly": {"at_cup": 1}}
     assert planner.resets == 4  # every segment, and once more on passing the waypoint
+
+
+def test_a_chain_of_waypoints_is_passed_in_order_then_the_stage():
+    """``diagnose.waypoint=[above_cup,at_cup]``: each segment plans on the first waypoint
+    until it passes, then on the second, then on the stage's C; passing two in one step
+    goes straight to the next goal, and only true passes count as truly there."""
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import WaypointStagePolicy
+
+    class Scores:
+        def __init__(self, tag: float, probs: list[float]) -> None:
+            self.tag, self.probs = tag, list(probs)
+
+        def prob(self, latent, stage):
+            return torch.tensor([self.probs.pop(0)])
+
+        def log_prob(self, latent, stage):
+            return torch.full(latent.shape[:-1], self.tag)
+
+    class Planner:
+        def __init__(self) -> None:
+            self.rewards: list[float] = []
+
+        def reset(self) -> None:
+            pass
+
+        def plan(self, latent, reward):
+            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
+            return torch.zeros(4)
+
+    planner = Planner()
+    above, at = Scores(-2.0, [0.1, 0.9, 0.9]), Scores(-1.0, [0.3, 0.95, 0.9])
+    policy = WaypointStagePolicy(None, Scores(1.0, []), planner, 4,
+                                 {"above_cup": above, "at_cup": at}, stage=1, alpha=0.8)
+    state = {**_cup_state([0.0, 0.0, 0.14]), keys.LATENT: torch.zeros(1, 3)}  # over the rim
+    pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
+    policy.reset()
+    for _ in range(3):
+        policy.act(pixels, state, 1)
+    assert planner.rewards == [-2.0, -1.0, 1.0]  # above_cup, at_cup, then C_1
+    policy.reset()
+    policy.act(pixels, state, 1)  # a new segment: both pass at once, so C_1 straight away
+    assert planner.rewards[3:] == [1.0]
+    assert policy.counts == {"segments": 2, "passed": {"above_cup": 2, "at_cup": 2},
+                             "passed_truly": {"above_cup": 2, "at_cup": 0}}
 
 
 def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
@@ -266,7 +359,7 @@ def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
             return torch.zeros(4)
 
     planner = Planner()
-    policy = WaypointStagePolicy(None, Fixed(0.01), planner, 4, Fixed(0.5), "at_cup",
+    policy = WaypointStagePolicy(None, Fixed(0.01), planner, 4, {"at_cup": Fixed(0.5)},
                                  stage=1, alpha=0.8, weight=0.1)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)

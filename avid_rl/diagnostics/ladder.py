@@ -13,7 +13,8 @@ predicates, the same forward/reset tries, the same trial seeds, 95 % Wilson inte
    With ``classifier.train.approach_positives`` > 0 they also take AVID's soft approach
    labels, on the scripted robot demos' frames before each stage's onset. With
    ``diagnose.waypoint=at_cup`` (coffee) stage 1 is planned in two legs: first towards a
-   privileged classifier of the open fingers around the standing cup, then towards C_1.
+   privileged classifier of the open fingers around the standing cup, then towards C_1;
+   ``diagnose.waypoint=[above_cup,at_cup]`` comes down onto the cup from above first.
 3. ``oracle_translation`` — all of AVID (Algorithm 1 with the sim oracle, then evaluation)
    with ``translator=oracle`` (perfect translation).
 4. ``avid`` — AVID with the configured translator.
@@ -82,26 +83,47 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
         raise ValueError(f"diagnose.start={start!r} moves the start of the privileged rungs "
                          f"only; AVID's rungs keep its evaluation's start: run it with "
                          f"diagnose.rungs=[sim_planning,privileged_reward] or a part of it")
-    waypoint = d.get("waypoint")
-    if waypoint is not None:
-        if str(waypoint) not in WAYPOINTS:
-            raise ValueError(f"diagnose.waypoint={waypoint!r}: choose one of "
-                             f"{sorted(WAYPOINTS)} or null")
-        task = WAYPOINTS[str(waypoint)]["task"]
-        if str(cfg.task.name) != task:
-            raise ValueError(f"diagnose.waypoint={waypoint!r} is a waypoint of task {task!r}, "
-                             f"not of task {cfg.task.name!r}")
+    waypoints = waypoint_names(d.get("waypoint"))
+    if waypoints:
+        shown = d.get("waypoint")
+        unknown = [w for w in waypoints if w not in WAYPOINTS]
+        if unknown:
+            raise ValueError(f"diagnose.waypoint={shown!r}: {unknown} unknown; choose from "
+                             f"{sorted(WAYPOINTS)} (one, or a list in the order to pass "
+                             f"them), or null")
+        for w in waypoints:
+            task = WAYPOINTS[w]["task"]
+            if str(cfg.task.name) != task:
+                raise ValueError(f"diagnose.waypoint={w!r} is a waypoint of task {task!r}, "
+                                 f"not of task {cfg.task.name!r}")
+        if len(set(waypoints)) != len(waypoints):
+            raise ValueError(f"diagnose.waypoint={shown!r} names a waypoint twice")
+        if len({WAYPOINTS[w]["stage"] for w in waypoints}) > 1:
+            raise ValueError(f"diagnose.waypoint={shown!r}: a chain of waypoints leads to "
+                             f"one stage; these lead to different ones")
         weight = d.get("waypoint_weight")
         if weight is not None and not 0.0 < float(weight) < 1.0:
             raise ValueError(f"diagnose.waypoint_weight={weight!r}: the waypoint's worth "
                              f"against the stage's, in (0, 1), or null for two legs")
+        if weight is not None and len(waypoints) > 1:
+            raise ValueError(f"diagnose.waypoint_weight={weight!r} mixes one waypoint into "
+                             f"the stage's reward; a chain {waypoints} is planned in legs "
+                             f"only: drop the weight or name one waypoint")
         wp_alpha = d.get("waypoint_alpha")
         if wp_alpha is not None and not 0.0 < float(wp_alpha) < 1.0:
             raise ValueError(f"diagnose.waypoint_alpha={wp_alpha!r}: the waypoint's C that "
                              f"counts as passed, in (0, 1), or null for algorithm.alpha")
+        frames = d.get("waypoint_frames", 0)
+        if not isinstance(frames, int) or isinstance(frames, bool) or frames < 0:
+            raise ValueError(f"diagnose.waypoint_frames={frames!r}: how many frames with the "
+                             f"fingers placed near the cup to add to the waypoints' "
+                             f"classifiers, an int >= 0")
         if "privileged_reward" not in rungs:
-            raise ValueError(f"diagnose.waypoint={waypoint!r} changes rung 2's planning only; "
+            raise ValueError(f"diagnose.waypoint={shown!r} changes rung 2's planning only; "
                              f"add privileged_reward to diagnose.rungs or drop it")
+    elif int(d.get("waypoint_frames", 0) or 0) > 0:
+        raise ValueError("diagnose.waypoint_frames sharpens the waypoints' classifiers; name "
+                         "a waypoint (diagnose.waypoint=at_cup) or drop it")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -167,26 +189,50 @@ def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
 # Waypoints of rung 2 (``diagnose.waypoint``): a pose on the way to a stage, which a
 # privileged classifier scores so the planner has a nearer goal before the stage's own.
 # at_cup: the open fingers around the standing cup, not holding it (reach's stage 1, from
-# where rung 2 lifts the cup), before coffee's stage 1
-WAYPOINTS = {"at_cup": {"task": "coffee", "stage": 1}}
+# where rung 2 lifts the cup), before coffee's stage 1; above_cup: the fingers over the
+# standing cup's axis, the pads just over its rim (where the scripted demos stop before
+# coming down), so that [above_cup, at_cup] comes down onto the cup from above
+WAYPOINTS = {"at_cup": {"task": "coffee", "stage": 1},
+             "above_cup": {"task": "coffee", "stage": 1}}
+
+
+def waypoint_names(value: Any) -> list[str]:
+    """``diagnose.waypoint`` as the list of waypoints to pass in order: null -> [], a
+    name -> [name], a list -> its names."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value]
+    return [str(v) for v in value]
+
+
+def waypoint_height(waypoint: str) -> tuple[float, float]:
+    """The tcp's height window (m above the cup's bottom) of a waypoint over the cup's axis."""
+    from avid_rl.sim.tasks.reach import ABOVE_CUP_HEIGHT, AT_CUP_HEIGHT
+
+    if waypoint not in WAYPOINTS:
+        raise ValueError(f"unknown waypoint {waypoint!r}; choose from {sorted(WAYPOINTS)}")
+    return {"at_cup": AT_CUP_HEIGHT, "above_cup": ABOVE_CUP_HEIGHT}[waypoint]
 
 
 def waypoint_labels(frames: Any, waypoint: str) -> torch.Tensor:
     """bool ``[N]``: the frames where ``waypoint`` holds, from their simulator state."""
     from avid_rl.sim.tasks.reach import fingers_at_cup
 
-    if waypoint not in WAYPOINTS:
-        raise ValueError(f"unknown waypoint {waypoint!r}; choose from {sorted(WAYPOINTS)}")
+    height = waypoint_height(waypoint)
     st = frames.get(keys.STATE)
     at = fingers_at_cup(st.get("ee_pos").numpy(), st.get("cup_pos").numpy(),
-                        st.get("cup_upright").reshape(-1).numpy())
+                        st.get("cup_upright").reshape(-1).numpy(), height)
     held = st.get("cup_grasped").reshape(-1) > 0.5
     return torch.as_tensor(at) & ~held
 
 
-def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Callable) -> Any:
+def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Callable,
+                        placed: Any = None) -> Any:
     """One privileged classifier (head 1) of ``waypoint`` on robot frames: its frames are
-    the positives, all others (at most 4,000) the negatives; ``classifier.build`` sizes it."""
+    the positives, all others (at most 4,000) the negatives; ``classifier.build`` sizes it.
+    ``placed`` (frames with the fingers placed near the cup, :mod:`.placed`) adds its own
+    positives and negatives, all of them."""
     from hydra.utils import instantiate
 
     clf = instantiate(cfg.classifier.build, num_stages=1)
@@ -202,6 +248,12 @@ def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Cal
         neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
     clf.add_positives(1, pixels[labels])
     clf.add_negatives(1, pixels[neg])
+    if placed is not None:
+        inside = waypoint_labels(placed, waypoint)
+        if bool(inside.any()):
+            clf.add_positives(1, placed.get(keys.PIXELS)[inside])
+        if bool((~inside).any()):
+            clf.add_negatives(1, placed.get(keys.PIXELS)[~inside])
     clf.fit(encode=encode, steps=int(cfg.classifier.train.steps), stages=[1])
     return clf
 
@@ -222,62 +274,74 @@ class _WithWaypoint:
 
 
 class WaypointStagePolicy(LatentStagePolicy):
-    """AVID's latent policy with a waypoint before one stage, in one of two ways.
+    """AVID's latent policy with waypoints before one stage, in one of two ways.
 
-    ``weight=None`` (two legs): each MPC segment towards ``stage`` first plans on
-    ``log C_waypoint`` until C_waypoint > α, then on the stage's own classifier for the
-    rest of the segment. ``weight=w``: one reward, ``log(C_stage + w C_waypoint)``, so the
-    waypoint pulls where the stage's C is flat and the stage's C wins where it rises. The
-    stop test always reads the stage's own C. Counts the segments, the ones that passed
-    the waypoint by its classifier and, from the simulator's state (a diagnostic only,
-    never a decision), those where it truly held."""
+    ``weight=None`` (legs): each MPC segment towards ``stage`` plans on ``log C`` of the
+    first waypoint until its C > α, then on the next one's, and so on, then on the stage's
+    own classifier for the rest of the segment. ``weight=w`` (one waypoint only): one
+    reward, ``log(C_stage + w C_waypoint)``, so the waypoint pulls where the stage's C is
+    flat and the stage's C wins where it rises. The stop test always reads the stage's own
+    C. Counts the segments, and per waypoint the ones that passed it by its classifier
+    and, from the simulator's state (a diagnostic only, never a decision), those where it
+    truly held."""
 
     def __init__(self, model: Any, classifiers: Any, planner: Any, action_dim: int,
-                 waypoint: Any, waypoint_name: str, stage: int, alpha: float,
+                 waypoints: dict[str, Any], stage: int, alpha: float,
                  weight: float | None = None) -> None:
         super().__init__(model, classifiers, planner, action_dim)
-        self.waypoint, self.waypoint_name = waypoint, waypoint_name
+        if not waypoints:
+            raise ValueError("WaypointStagePolicy needs at least one waypoint")
+        self.waypoints = dict(waypoints)  # name -> its classifier (head 1), in order
         self.stage, self.alpha = int(stage), float(alpha)
         self.weight = None if weight is None else float(weight)
         if self.weight is not None:
-            self.classifiers = _WithWaypoint(classifiers, waypoint, stage, self.weight)
+            if len(self.waypoints) != 1:
+                raise ValueError(f"weight={weight} mixes one waypoint into the stage's "
+                                 f"reward, got {list(self.waypoints)}")
+            self.classifiers = _WithWaypoint(classifiers, next(iter(self.waypoints.values())),
+                                             stage, self.weight)
             self.scores = classifiers  # the stop test's C: the stage's own
-        self.passed: bool | None = None  # None: no step of this segment yet
-        self.counts = {"segments": 0, "passed": 0, "passed_truly": 0}
+        self.leg: int | None = None  # the waypoint this segment plans to; None: no step yet
+        self.counts = {"segments": 0, "passed": dict.fromkeys(self.waypoints, 0),
+                       "passed_truly": dict.fromkeys(self.waypoints, 0)}
 
     def reset(self) -> None:
         super().reset()
-        self.passed = None
+        self.leg = None
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         scores = self.scores if self.weight is not None else self.classifiers
         return classifier_prob(scores, self._latent(pixels, state), stage)
 
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
-        if stage == self.stage and not self.passed:
-            if self.passed is None:
+        if stage == self.stage:
+            if self.leg is None:
                 self.counts["segments"] += 1
-            latent = self._latent(pixels, state)
-            if classifier_prob(self.waypoint, latent, 1) <= self.alpha:
-                self.passed = False
+                self.leg = 0
+            names = list(self.waypoints)
+            while self.leg < len(names):
+                name = names[self.leg]
+                latent = self._latent(pixels, state)
+                if classifier_prob(self.waypoints[name], latent, 1) <= self.alpha:
+                    if self.weight is None:
+                        return plan_action(self.planner, self.waypoints[name], latent, 1,
+                                           self.action_dim)
+                    break  # one reward: the stage's C with the waypoint mixed in
+                self.counts["passed"][name] += 1
+                self.counts["passed_truly"][name] += int(self._holds(state, name))
+                self.leg += 1
                 if self.weight is None:
-                    return plan_action(self.planner, self.waypoint, latent, 1,
-                                       self.action_dim)
-            else:
-                self.passed = True
-                self.counts["passed"] += 1
-                self.counts["passed_truly"] += int(self._holds(state))
-                if self.weight is None:
-                    self.planner.reset()  # the stage's goal: plan afresh, no warm start
+                    self.planner.reset()  # the next goal: plan afresh, no warm start
         return super().act(pixels, state, stage)
 
-    def _holds(self, state: dict[str, Any]) -> bool:
+    @staticmethod
+    def _holds(state: dict[str, Any], name: str) -> bool:
         from tensordict import TensorDict
 
         one = TensorDict({keys.STATE: TensorDict(
             {k: torch.as_tensor(state[k]).reshape(1, -1)
              for k in ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")}, [1])}, [1])
-        return bool(waypoint_labels(one, self.waypoint_name)[0])
+        return bool(waypoint_labels(one, name)[0])
 
 
 CUP_FIRST_TASKS = ("coffee", "reach")  # stage 1 is at the standing cup: ClosestToCup's
@@ -514,23 +578,31 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
     env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
     planner = build_planner(cfg, world_model)
-    waypoint = cfg.diagnose.get("waypoint")
+    waypoints = waypoint_names(cfg.diagnose.get("waypoint"))
     explain: dict[str, Any] = {}
-    if waypoint is None:
+    if not waypoints:
         policy = LatentStagePolicy(model, clf, planner, env.action_dim)
     else:
-        waypoint = str(waypoint)
-        wp_clf = waypoint_classifier(cfg, train, waypoint, model.encode)
-        at = waypoint_labels(held_all, waypoint)
-        wp_pr = precision_recall_table(wp_clf.prob, held_latents,
-                                       torch.stack([~at, at], -1), alpha)[0]
+        n_placed = int(cfg.diagnose.get("waypoint_frames", 0) or 0)
+        placed = None
+        if n_placed:
+            from avid_rl.diagnostics.placed import SEED_OFFSET, near_cup_frames
+
+            placed = near_cup_frames(cfg, n_placed, int(cfg.seed) + SEED_OFFSET, waypoints)
+        classifiers, held_pr = {}, {}
+        for name in waypoints:
+            classifiers[name] = waypoint_classifier(cfg, train, name, model.encode, placed)
+            at = waypoint_labels(held_all, name)
+            held_pr[name] = precision_recall_table(classifiers[name].prob, held_latents,
+                                                   torch.stack([~at, at], -1), alpha)[0]
         weight = cfg.diagnose.get("waypoint_weight")
         wp_alpha = cfg.diagnose.get("waypoint_alpha")
         wp_alpha = alpha if wp_alpha is None else float(wp_alpha)
-        policy = WaypointStagePolicy(model, clf, planner, env.action_dim, wp_clf, waypoint,
-                                     WAYPOINTS[waypoint]["stage"], wp_alpha,
+        policy = WaypointStagePolicy(model, clf, planner, env.action_dim, classifiers,
+                                     WAYPOINTS[waypoints[0]]["stage"], wp_alpha,
                                      None if weight is None else float(weight))
-        explain["waypoint"] = {"name": waypoint, "held_out_pr": wp_pr, "counts": policy.counts}
+        explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
+                               "placed_frames": n_placed, "counts": policy.counts}
     tracked = ClosestToCup(policy) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
@@ -538,15 +610,19 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                      if k.startswith("rel_err"))
     text = (f"open-loop latent error / latent variance: {errs}; held-out episodes at "
             f"α={alpha}: {_pr_text(pr)}")
-    if waypoint is not None:
-        c, wp = policy.counts, explain["waypoint"]["held_out_pr"]
-        how = ("two legs" if policy.weight is None
+    if waypoints:
+        c = policy.counts
+        how = ("in legs" if policy.weight is None
                else f"reward log(C_{policy.stage} + {policy.weight:g} C_waypoint)")
-        text += (f"; waypoint {waypoint} before stage {policy.stage}, {how}, passed at "
-                 f"C_waypoint > {policy.alpha:g} (held-out P at α "
-                 f"{wp['precision']:.2f} R {wp['recall']:.2f}, n+={wp['positives']}): passed "
-                 f"by its classifier in {c['passed']} of {c['segments']} segments, truly "
-                 f"there in {c['passed_truly']}")
+        legs = "; ".join(
+            f"{name} (held-out P at α {pr['precision']:.2f} R {pr['recall']:.2f}, "
+            f"n+={pr['positives']}): passed by its classifier in {c['passed'][name]} of "
+            f"{c['segments']} segments, truly there in {c['passed_truly'][name]}"
+            for name, pr in explain["waypoint"]["held_out_pr"].items())
+        extra = (f", with {explain['waypoint']['placed_frames']} frames placed near the cup"
+                 if explain["waypoint"]["placed_frames"] else "")
+        text += (f"; waypoints {' -> '.join(waypoints)} before stage {policy.stage}, {how}"
+                 f"{extra}, passed at C_waypoint > {policy.alpha:g}: {legs}")
     if tracked is not None:
         text += f"; {tracked.summary()}"
         explain["closest_to_cup_m"] = tracked.closest

@@ -18,16 +18,21 @@ from avid_rl.sim.tasks.coffee import CoffeeTask
 AT_CUP_RADIUS = 0.02  # tcp this close (xy, m) to the upright cup's axis: 2 cm slack per finger
 AT_CUP_HEIGHT = (0.03, 0.08)  # ... and this high (m) above its bottom (the 8 cm cup), i.e.
 #                               the open fingers around it: coffee's grasp pose, no grasp
+ABOVE_CUP_HEIGHT = (0.11, 0.17)  # tcp this high (m) above the cup's bottom: the finger pads
+#                               0.6-6.6 cm over its rim, where the scripted demos stop
+#                               before coming down (the ladder's above_cup waypoint)
 
 
-def fingers_at_cup(ee: np.ndarray, cup: np.ndarray, upright: np.ndarray) -> np.ndarray:
+def fingers_at_cup(ee: np.ndarray, cup: np.ndarray, upright: np.ndarray,
+                   height: tuple[float, float] = AT_CUP_HEIGHT) -> np.ndarray:
     """``reach``'s stage 1 from quantities, element-wise over leading axes: the tcp ``ee``
     ``[..., 3]`` within AT_CUP_RADIUS of the axis of the cup standing at ``cup`` (its
-    bottom, ``[..., 3]``) and AT_CUP_HEIGHT above it, the cup upright (``upright``: the
-    cosine of its axis to vertical, ``[...]``). The one place this predicate is written:
-    the task, the sim planner's predicted states and the ladder's waypoint labels read it."""
+    bottom, ``[..., 3]``) and ``height`` (AT_CUP_HEIGHT) above it, the cup upright
+    (``upright``: the cosine of its axis to vertical, ``[...]``). The one place this
+    predicate is written: the task, the sim planner's predicted states and the ladder's
+    waypoint labels read it (the ladder's ``above_cup`` with ABOVE_CUP_HEIGHT)."""
     ee, cup, upright = np.asarray(ee), np.asarray(cup), np.asarray(upright)
-    lo, hi = AT_CUP_HEIGHT
+    lo, hi = height
     rel_z = ee[..., 2] - cup[..., 2]
     return ((np.linalg.norm(ee[..., :2] - cup[..., :2], axis=-1) <= AT_CUP_RADIUS)
             & (rel_z >= lo) & (rel_z <= hi) & (upright >= UPRIGHT_COS))
