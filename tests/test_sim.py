@@ -156,6 +156,24 @@ def test_lift_height_asks_for_a_higher_lift():
     assert onsets[0.08] > onsets[0.04] and heights[0.08] > heights[0.04] + 0.02
 
 
+def test_finger_open_widens_the_open_grip_and_still_grasps():
+    """``finger_open`` moves the open fingers' inner faces that far from the centre line
+    (the clearance around the cup), the grip still reads 0 open and 1 closed, and the
+    scripted demo still picks the cup up with the wider gripper."""
+    env = make_composer_env("coffee", "robot", random_state=0, finger_open=0.065)
+    controller = ScriptedController("coffee", "robot", rng=0)
+    ts = env.reset()
+    arm = env.task.embodiment.arm
+    assert arm.finger_opening(env.physics) == pytest.approx(0.065, abs=1e-3)
+    assert arm.grip_closure(env.physics) == pytest.approx(0.0, abs=1e-3)
+    controller.reset(env)
+    for _ in range(150):
+        ts = env.step(controller.act(ts))
+        if env.task.stage >= 1:
+            break
+    assert env.task.stage >= 1 and env.task.embodiment.holding_cup(env.physics)
+
+
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_settings_reset_cleanly(task):
     env = env_for(task, "robot")
@@ -237,6 +255,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"final_stage": "sideways"}, "unknown final_stage"),
     ({"cup_spread": 1.5}, "cup_spread"),
     ({"lift_height": 0.0}, "lift_height"),
+    ({"finger_open": 0.2}, "finger_open must be in"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

@@ -48,7 +48,6 @@ def near_cup_frames(cfg: Any, n: int, seed: int, waypoints: Sequence[str]) -> Te
     ``pixels`` (uint8) and the ``state`` keys the waypoint labels read (``STATE_KEYS``)."""
     from avid_rl.diagnostics.ladder import waypoint_height
     from avid_rl.envs.avid_env import make_env
-    from avid_rl.sim.sawyer import FINGER_OPEN
 
     if n < 1:
         raise ValueError(f"near_cup_frames needs n >= 1, got {n}")
@@ -68,7 +67,7 @@ def near_cup_frames(cfg: Any, n: int, seed: int, waypoints: Sequence[str]) -> Te
         cup = task.cup.bottom_pos(physics)
         window = windows[(i // 2) % len(windows)] if i % 2 == 0 else None
         task.embodiment.arm.place_tcp(physics, cup + sample_near_cup(rng, window))
-        task.embodiment.arm.set_fingers(physics, FINGER_OPEN)
+        task.embodiment.arm.set_fingers(physics, task.embodiment.arm.finger_open)
         physics.forward()
         pixels[i] = task.camera.render(physics)
         s = task.privileged_state(physics)

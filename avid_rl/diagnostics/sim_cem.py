@@ -33,7 +33,7 @@ from mujoco import rollout as mj_rollout
 from avid_rl.envs.avid_env import AvidEnv
 from avid_rl.planners.base import check_cem_sizes, trial_seed
 from avid_rl.sim.props import CUP_HEIGHT, CUP_RADIUS, DrawerCabinet
-from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, FINGER_OPEN, PAD_BELOW_TCP
+from avid_rl.sim.sawyer import DOWN_QUAT, FINGER_CLOSED_TARGET, PAD_BELOW_TCP
 from avid_rl.sim.tasks import LIFT_HEIGHT, UPRIGHT_COS, CupRetrievalTask
 from avid_rl.sim.tasks.reach import fingers_at_cup
 
@@ -91,6 +91,7 @@ class _SceneReader:
         self.qpos_off = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
         self.nq = m.nq
         self.finger_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in _FINGERS])
+        self.finger_open = float(env.composer_env.task.embodiment.arm.finger_open)
         self.task_adr = int(m.jnt_qposadr[m.joint(_TASK_JOINTS[self.task_name]).id])
         self.pads = tuple(int(m.geom(n).id) for n in _PADS)
         self.cup_geom = int(m.geom("cup/cup_body").id)
@@ -137,7 +138,7 @@ class _SceneReader:
         opening = qpos[:, self.finger_adr].mean(-1)
         out = {
             "ee_pos": site["tcp"],
-            "grip": np.clip(1.0 - opening / FINGER_OPEN, 0.0, 1.0),
+            "grip": np.clip(1.0 - opening / self.finger_open, 0.0, 1.0),
             "grip_cmd": np.asarray(grip_cmd, dtype=np.float64),
             "cup_pos": site["cup_bottom"],
             "cup_grasp": site["cup_grasp"],
@@ -177,7 +178,8 @@ def _live_state(env: AvidEnv) -> tuple[np.ndarray, bool]:
     m, d = env.physics.model.ptr, env.physics.data.ptr
     state = np.empty(mujoco.mj_stateSize(m, _FULL))
     mujoco.mj_getState(m, d, state, _FULL)
-    closed = bool(d.ctrl[_finger_actuators(m)[0]] < 0.5 * (FINGER_CLOSED_TARGET + FINGER_OPEN))
+    opened = float(env.composer_env.task.embodiment.arm.finger_open)
+    closed = bool(d.ctrl[_finger_actuators(m)[0]] < 0.5 * (FINGER_CLOSED_TARGET + opened))
     return state, closed
 
 
@@ -485,8 +487,8 @@ class SimCEM:
         a = np.clip(steps, -1.0, 1.0)
         ctrl = self._buf("controls", (n, L * sub, mujoco.mj_stateSize(m, _CONTROL)))
         ctrl[:, :, :m.nu] = d.ctrl
-        fingers = np.repeat(np.where(a[:, :, 3] > 0, FINGER_CLOSED_TARGET, FINGER_OPEN), sub,
-                            axis=1)
+        fingers = np.repeat(np.where(a[:, :, 3] > 0, FINGER_CLOSED_TARGET, emb.arm.finger_open),
+                            sub, axis=1)
         for act in _finger_actuators(m):
             ctrl[:, :, act] = fingers
         mocap = ctrl[:, :, m.nu:m.nu + 3]

@@ -76,9 +76,9 @@ class Embodiment:
 class RobotEmbodiment(Embodiment):
     name = "robot"
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args, finger_open: float = FINGER_OPEN, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.arm = Sawyer()
+        self.arm = Sawyer(finger_open=finger_open)
         self._pad_ids = None
 
     def install(self, arena) -> None:
@@ -108,7 +108,7 @@ class RobotEmbodiment(Embodiment):
             self.arm.set_grip(physics, True)
             self._action[3] = 1.0
         else:
-            self.arm.set_fingers(physics, FINGER_OPEN)
+            self.arm.set_fingers(physics, self.arm.finger_open)
             self.arm.set_grip(physics, False)
 
     def before_step(self, physics, action: np.ndarray) -> None:

@@ -13,7 +13,6 @@ import numpy as np
 from dm_control import mjcf
 
 from avid_rl.sim.props import CUP_RADIUS, HANDLE_RADIUS
-from avid_rl.sim.sawyer import FINGER_OPEN
 
 
 def robot_state_from_human(task, human_physics) -> dict[str, np.ndarray]:
@@ -98,7 +97,7 @@ def apply_robot_state(robot_env, state: dict[str, np.ndarray]) -> float:
     elif closed and bool(state.get("holding_handle", [0.0])[0]):
         opening = HANDLE_RADIUS
     else:
-        opening = 0.0 if closed else FINGER_OPEN
+        opening = 0.0 if closed else arm.finger_open
     arm.set_fingers(physics, opening)
     arm.set_grip(physics, closed)
     physics.forward()

@@ -38,7 +38,9 @@ NEUTRAL = np.array([0.0, -1.18, 0.0, 2.18, 0.0, 0.57, 3.3161])
 LINK_RADII = [0.065, 0.06, 0.055, 0.05, 0.045, 0.04, 0.035]
 
 TCP_OFFSET = 0.09  # tool centre point below the flange (between the finger pads)
-FINGER_OPEN = 0.05  # inner face distance from the centre line when open
+FINGER_OPEN = 0.05  # inner face distance from the centre line when open (the lab's; a
+#                    task's ``finger_open`` widens it: 2 cm of clearance a side of the cup)
+FINGER_OPEN_RANGE = (0.04, 0.08)  # the openings a task may ask for (m)
 PAD_BELOW_TCP = 0.024  # the finger pads reach this far below the tcp
 FINGER_CLOSED_TARGET = -0.006  # position target when closing (limit is 0), sets the force
 FINGER_KP = 500.0
@@ -71,7 +73,14 @@ def rpy_to_quat(rpy) -> np.ndarray:
 class Sawyer(composer.Entity):
     """Arm + gripper. ``install(arena)`` adds the mocap target and the weld."""
 
-    def _build(self, base_pos=(0.0, 0.62, -0.12), base_yaw: float = -np.pi / 2) -> None:
+    def _build(self, base_pos=(0.0, 0.62, -0.12), base_yaw: float = -np.pi / 2,
+               finger_open: float = FINGER_OPEN) -> None:
+        lo, hi = FINGER_OPEN_RANGE
+        if not lo <= float(finger_open) <= hi:
+            raise ValueError(f"finger_open must be in [{lo}, {hi}] m (each open finger's inner "
+                             f"face from the centre line; the cup's radius is 0.03), got "
+                             f"{finger_open!r}")
+        self.finger_open = float(finger_open)
         root = mjcf.RootElement(model="sawyer")
         self._mjcf_root = root
         root.default.joint.damping = 4.0
@@ -105,7 +114,8 @@ class Sawyer(composer.Entity):
         self._gripper = gripper
         gripper.add("geom", name="flange", type="cylinder", size=[0.032, 0.012],
                     pos=[0, 0, 0.012], rgba=GREY, mass=0.1, contype=0, conaffinity=0)
-        gripper.add("geom", name="palm", type="box", size=[0.062, 0.02, 0.014],
+        palm_half = max(0.062, self.finger_open + 0.012)  # wide enough for the open fingers
+        gripper.add("geom", name="palm", type="box", size=[palm_half, 0.02, 0.014],
                     pos=[0, 0, 0.036], rgba=BLACK, mass=0.2, friction=[1.0, 0.01, 0.001],
                     contype=1, conaffinity=1)
         self._fingers = []
@@ -114,7 +124,7 @@ class Sawyer(composer.Entity):
             name = "finger_left" if side < 0 else "finger_right"
             finger = gripper.add("body", name=name, pos=[0, 0, 0.05], gravcomp=1)
             joint = finger.add("joint", name=f"{name}_slide", type="slide",
-                               axis=[side, 0, 0], range=[0.0, FINGER_OPEN + 0.002],
+                               axis=[side, 0, 0], range=[0.0, self.finger_open + 0.002],
                                limited=True, damping=5.0, armature=0.01)
             finger.add("geom", name=f"{name}_pad", type="box", size=[0.007, 0.013, 0.032],
                        pos=[side * 0.007, 0, 0.032], rgba=GREY, mass=0.05,
@@ -131,7 +141,7 @@ class Sawyer(composer.Entity):
                                 rgba=[0, 0, 0, 0])
         self._actuators = [
             root.actuator.add("position", name=f"{j.name}_act", joint=j, kp=FINGER_KP,
-                              ctrlrange=[FINGER_CLOSED_TARGET, FINGER_OPEN + 0.002],
+                              ctrlrange=[FINGER_CLOSED_TARGET, self.finger_open + 0.002],
                               ctrllimited=True, forcerange=[-20, 20], forcelimited=True)
             for j in self._finger_joints
         ]
@@ -178,10 +188,11 @@ class Sawyer(composer.Entity):
 
     def grip_closure(self, physics) -> float:
         """0 fully open .. 1 fingers touching."""
-        return float(np.clip(1.0 - self.finger_opening(physics) / FINGER_OPEN, 0.0, 1.0))
+        return float(np.clip(1.0 - self.finger_opening(physics) / self.finger_open, 0.0, 1.0))
 
     def set_grip(self, physics, close: bool) -> None:
-        physics.bind(self._actuators).ctrl = FINGER_CLOSED_TARGET if close else FINGER_OPEN
+        physics.bind(self._actuators).ctrl = (FINGER_CLOSED_TARGET if close
+                                              else self.finger_open)
 
     def set_target(self, physics, pos) -> None:
         physics.bind(self._mocap).mocap_pos = np.asarray(pos, float)

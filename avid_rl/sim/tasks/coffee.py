@@ -98,7 +98,9 @@ class CoffeeTask(AvidTask):
         xy = np.clip(cup_xy + random_state.uniform(-ARM_LOW_XY, ARM_LOW_XY, 2),
                      [x_lo, y_lo], [x_hi, y_hi])
         z = random_state.uniform(*ARM_LOW_Z)
-        if np.linalg.norm(xy - cup_xy) < CUP_RADIUS + FINGER_OPEN:
+        opening = (self.embodiment.arm.finger_open if self.embodiment_name == "robot"
+                   else FINGER_OPEN)
+        if np.linalg.norm(xy - cup_xy) < CUP_RADIUS + opening:
             z = max(z, CUP_HEIGHT + PAD_BELOW_TCP + 0.01)
         return np.array([*xy, z])
 
