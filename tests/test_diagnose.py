@@ -231,6 +231,40 @@ def test_rung_two_plans_via_a_waypoint_with_placed_frames(tmp_path):
     assert counts["segments"] >= 2 and set(counts["passed"]) == {"above_cup", "at_cup"}
 
 
+class _Scores:
+    """A stand-in classifier: C is the given values in turn; log C a tag naming it."""
+
+    def __init__(self, tag: float, probs: list[float]) -> None:
+        self.tag, self.probs = tag, list(probs)
+
+    def prob(self, latent, stage):
+        import torch
+
+        return torch.tensor([self.probs.pop(0)])
+
+    def log_prob(self, latent, stage):
+        import torch
+
+        return torch.full(latent.shape[:-1], self.tag)
+
+
+class _Planner:
+    """A stand-in planner: records the reward of the latent it is asked to plan from."""
+
+    def __init__(self) -> None:
+        self.rewards: list[float] = []
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def plan(self, latent, reward):
+        import torch
+
+        self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
+        return torch.zeros(4)
+
+
 def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
     """Each segment towards the waypoint's stage plans on log C_waypoint until C_waypoint
     > α, then on the stage's own C for the rest of the segment; other stages never see it."""
@@ -239,30 +273,9 @@ def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
     from avid_rl import keys
     from avid_rl.diagnostics.ladder import WaypointStagePolicy
 
-    class Scores:  # C: the given values in turn; log C: a tag naming the classifier
-        def __init__(self, tag: float, probs: list[float]) -> None:
-            self.tag, self.probs = tag, list(probs)
-
-        def prob(self, latent, stage):
-            return torch.tensor([self.probs.pop(0)])
-
-        def log_prob(self, latent, stage):
-            return torch.full(latent.shape[:-1], self.tag)
-
-    class Planner:
-        def __init__(self) -> None:
-            self.rewards, self.resets = [], 0
-
-        def reset(self) -> None:
-            self.resets += 1
-
-        def plan(self, latent, reward):
-            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
-            return torch.zeros(4)
-
-    planner = Planner()
-    policy = WaypointStagePolicy(None, Scores(1.0, []), planner, 4,
-                                 {"at_cup": Scores(-1.0, [0.1, 0.5, 0.9, 0.2])}, stage=1,
+    planner = _Planner()
+    policy = WaypointStagePolicy(None, _Scores(1.0, []), planner, 4,
+                                 {"at_cup": _Scores(-1.0, [0.1, 0.5, 0.9, 0.2])}, stage=1,
                                  alpha=0.8)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
@@ -289,30 +302,9 @@ def test_a_chain_of_waypoints_is_passed_in_order_then_the_stage():
     from avid_rl import keys
     from avid_rl.diagnostics.ladder import WaypointStagePolicy
 
-    class Scores:
-        def __init__(self, tag: float, probs: list[float]) -> None:
-            self.tag, self.probs = tag, list(probs)
-
-        def prob(self, latent, stage):
-            return torch.tensor([self.probs.pop(0)])
-
-        def log_prob(self, latent, stage):
-            return torch.full(latent.shape[:-1], self.tag)
-
-    class Planner:
-        def __init__(self) -> None:
-            self.rewards: list[float] = []
-
-        def reset(self) -> None:
-            pass
-
-        def plan(self, latent, reward):
-            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
-            return torch.zeros(4)
-
-    planner = Planner()
-    above, at = Scores(-2.0, [0.1, 0.9, 0.9]), Scores(-1.0, [0.3, 0.95, 0.9])
-    policy = WaypointStagePolicy(None, Scores(1.0, []), planner, 4,
+    planner = _Planner()
+    above, at = _Scores(-2.0, [0.1, 0.9, 0.9]), _Scores(-1.0, [0.3, 0.95, 0.9])
+    policy = WaypointStagePolicy(None, _Scores(1.0, []), planner, 4,
                                  {"above_cup": above, "at_cup": at}, stage=1, alpha=0.8)
     state = {**_cup_state([0.0, 0.0, 0.14]), keys.LATENT: torch.zeros(1, 3)}  # over the rim
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
@@ -347,18 +339,7 @@ def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
         def log_prob(self, latent, stage):
             return torch.full(latent.shape[:-1], math.log(self.p))
 
-    class Planner:
-        def __init__(self) -> None:
-            self.rewards: list[float] = []
-
-        def reset(self) -> None:
-            pass
-
-        def plan(self, latent, reward):
-            self.rewards.append(float(reward(torch.zeros(1, 3))[0]))
-            return torch.zeros(4)
-
-    planner = Planner()
+    planner = _Planner()
     policy = WaypointStagePolicy(None, Fixed(0.01), planner, 4, {"at_cup": Fixed(0.5)},
                                  stage=1, alpha=0.8, weight=0.1)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
