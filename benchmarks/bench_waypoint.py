@@ -110,6 +110,7 @@ def main() -> None:
     from avid_rl import config_dir, keys
     from avid_rl.diagnostics import ladder
     from avid_rl.sim.props import CUP_GRASP_HEIGHT
+    from avid_rl.sim.tasks import UPRIGHT_COS
 
     start = time.time()
     with initialize_config_dir(config_dir(), version_base="1.3"):
@@ -122,12 +123,22 @@ def main() -> None:
         placed = near_cup_frames(cfg, args.placed, int(cfg.seed) + SEED_OFFSET, [args.waypoint])
     clf = ladder.waypoint_classifier(cfg, train, args.waypoint, model.encode, placed)
 
-    def scores_of(frames) -> np.ndarray:
+    def encoded(frames) -> torch.Tensor:
         with torch.no_grad():
-            z = torch.cat([model.encode(p) for p in frames.get(keys.PIXELS).split(256)])
+            return torch.cat([model.encode(p) for p in frames.get(keys.PIXELS).split(256)])
+
+    def scores_of(z: torch.Tensor) -> np.ndarray:
+        with torch.no_grad():
             return clf.prob(z, 1).flatten().numpy()
 
-    held_scores = scores_of(held_out)
+    def standing(frames) -> torch.Tensor:
+        """The frames with the cup upright and not held."""
+        s = frames.get(keys.STATE)
+        return ((s.get("cup_upright").flatten() >= UPRIGHT_COS)
+                & (s.get("cup_grasped").flatten() < 0.5))
+
+    z_train, z_held = encoded(train), encoded(held_out)  # each frame encoded once
+    held_scores = scores_of(z_held)
     truth = ladder.waypoint_labels(held_out, args.waypoint).numpy()
     alpha = float(cfg.algorithm.alpha)
     summary = {"held_out_frames": len(truth), "held_out_positives": int(truth.sum()),
@@ -150,7 +161,7 @@ def main() -> None:
     if args.placed:  # new scenes: what the classifier makes of placed frames it never saw
         more = near_cup_frames(cfg, 1000, int(cfg.seed) + SEED_OFFSET + 1, [args.waypoint])
         inside = ladder.waypoint_labels(more, args.waypoint).numpy()
-        more_scores = scores_of(more)
+        more_scores = scores_of(encoded(more))
         summary["placed_held_out"] = {
             "frames": len(inside), "positives": int(inside.sum()),
             "roc_auc": roc_auc(inside, more_scores),
@@ -162,11 +173,10 @@ def main() -> None:
               f", outside {row['median_outside']:.3f}")
 
     frames = torch.cat([train, held_out])
-    scores = scores_of(frames)
+    scores = scores_of(torch.cat([z_train, z_held]))
     st = frames.get(keys.STATE)
     tcp, cup = st.get("ee_pos").numpy(), st.get("cup_pos").numpy()
-    free = ((st.get("cup_upright").flatten().numpy() >= np.cos(np.deg2rad(15.0)))
-            & (st.get("cup_grasped").flatten().numpy() < 0.5))
+    free = standing(frames).numpy()
     offset = np.linalg.norm(tcp[:, :2] - cup[:, :2], axis=1)
     height = tcp[:, 2] - cup[:, 2]
     lo, hi = ladder.waypoint_height(args.waypoint)
@@ -186,17 +196,9 @@ def main() -> None:
         print(f"| {100 * r['lo']:.0f}-{100 * r['hi']:.0f} cm | {r['frames']} | "
               f"{r['median']:.3f} |")
 
-    def standing(fr) -> torch.Tensor:
-        s = fr.get(keys.STATE)
-        return ((s.get("cup_upright").flatten() >= np.cos(np.deg2rad(15.0)))
-                & (s.get("cup_grasped").flatten() < 0.5))
-
-    def encoded(fr) -> torch.Tensor:
-        with torch.no_grad():
-            return torch.cat([model.encode(p) for p in fr.get(keys.PIXELS).split(256)])
-
-    tr, he = train[standing(train)], held_out[standing(held_out)]
-    z_tr, z_he = encoded(tr), encoded(he)
+    on_train, on_held = standing(train), standing(held_out)
+    tr, he = train[on_train], held_out[on_held]
+    z_tr, z_he = z_train[on_train], z_held[on_held]
     grasp = torch.tensor([0.0, 0.0, CUP_GRASP_HEIGHT])
 
     def quantities(fr) -> dict[str, torch.Tensor]:
