@@ -2,17 +2,25 @@
 
 The ladder's rung 2 never picks the cup up, so this asks whether the physics leaves the
 planner a fair target: the open gripper starts at a grid of offsets from the standing
-cup's grasp point (x, y across the cup, z along it), then one of three action scripts runs
-and the stage-1 predicate ("cup picked up": held, bottom 4 cm up) is checked at every step:
+cup's grasp point (x along the fingers' travel, y across the pads, z along the cup), then
+one of four action scripts runs and the stage-1 predicate ("cup picked up": held, bottom
+4 cm up) is checked at every step:
 
 - ``close_then_lift``: close for 4 steps, then full-speed up for 6;
 - ``close_and_lift``: close and go up at once, for 8 steps (a planner that does not wait);
-- ``lift_sideways``: close for 4 steps, then up while moving 0.7 of full speed in x and y.
+- ``lift_sideways``: close for 4 steps, then up while moving 0.7 of full speed in x and y;
+- ``descend_close_lift``: start with the pads 2 cm over the cup's rim (``--dz`` is ignored),
+  come straight down to the grasp height in 4 steps, then ``close_then_lift``: the descent
+  rung 2 fails in, with the offset the latent misreads (about 2 cm per axis).
 
-It reads and sets the simulator's state (a property of the lab, not of AVID). Run:
+Cells: ``#`` picked up, ``X`` the cup toppled (unrecoverable), ``t`` tilted past 15 degrees,
+``.`` neither. ``--finger-open`` / ``--finger-width`` probe another gripper (the tasks'
+``finger_open`` / ``finger_width``). It reads and sets the simulator's state (a property of
+the lab, not of AVID). Run:
 
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_grasp_tolerance.py
-    ... --dz 0 0.02 0.04 --offsets -0.03 -0.02 -0.01 0 0.01 0.02 0.03
+    ... --scripts descend_close_lift --offsets -0.05 -0.04 -0.03 -0.02 0 0.02 0.03 0.04 0.05 \
+        [--finger-open 0.065] [--finger-width 0.05]
 """
 
 from __future__ import annotations
@@ -26,29 +34,44 @@ import torch
 
 import avid_rl  # noqa: F401  (torch before dm_control)
 from avid_rl.envs import AvidEnv
-from avid_rl.sim.props import CUP_GRASP_HEIGHT, CUP_RADIUS
-from avid_rl.sim.sawyer import FINGER_OPEN
-from avid_rl.sim.tasks import coffee
+from avid_rl.sim.props import CUP_GRASP_HEIGHT, CUP_HEIGHT, CUP_RADIUS
+from avid_rl.sim.sawyer import FINGER_OPEN, FINGER_WIDTH, PAD_BELOW_TCP
+from avid_rl.sim.tasks import UPRIGHT_COS, coffee
 
+_CLOSE_THEN_LIFT = [(0, 0, 0, 1)] * 4 + [(0, 0, 1, 1)] * 6
 SCRIPTS = {
-    "close_then_lift": [(0, 0, 0, 1)] * 4 + [(0, 0, 1, 1)] * 6,
+    "close_then_lift": _CLOSE_THEN_LIFT,
     "close_and_lift": [(0, 0, 1, 1)] * 8,
     "lift_sideways": [(0, 0, 0, 1)] * 4 + [(0.7, 0.7, 1, 1)] * 6,
+    # 7.2 cm down at 3 cm a step (max_speed x control step), then a step to settle
+    "descend_close_lift": ([(0, 0, -1, -1)] * 2 + [(0, 0, -0.4, -1), (0, 0, 0, -1)]
+                           + _CLOSE_THEN_LIFT),
 }
+# where a script starts, above the grasp height (m); the others start at each --dz
+START_DZ = {"descend_close_lift": CUP_HEIGHT + PAD_BELOW_TCP + 0.02 - CUP_GRASP_HEIGHT}
 
 
 def grid(env: AvidEnv, offset: list[float], script: str, offsets: list[float],
          dz: float) -> np.ndarray:
-    """Picked up (bool) per (dy, dx) offset of the tcp from the cup's grasp point."""
-    out = np.zeros((len(offsets), len(offsets)), dtype=bool)
+    """Per (dy, dx) offset of the tcp from the cup's grasp point: '#' picked up, 'X' toppled,
+    't' tilted, '.' neither."""
+    task, physics = env.composer_env.task, env.composer_env.physics
+    out = np.full((len(offsets), len(offsets)), ".", dtype="<U1")
     for i, dy in enumerate(offsets):
         for j, dx in enumerate(offsets):
             offset[:] = [dx, dy, dz]
             td = env.reset()
+            picked = False
             for action in SCRIPTS[script]:
                 td["action"] = torch.tensor(action, dtype=torch.float32)
                 td = env.step(td)["next"]
-                out[i, j] |= bool(td["state", "predicates"][0])
+                picked |= bool(td["state", "predicates"][0])
+            if picked:
+                out[i, j] = "#"
+            elif env.unrecoverable():
+                out[i, j] = "X"
+            elif task.cup.axis_up(physics) < UPRIGHT_COS:
+                out[i, j] = "t"
     return out
 
 
@@ -60,26 +83,35 @@ def main() -> None:
     parser.add_argument("--dz", type=float, nargs="+", default=[-0.02, 0.0, 0.02, 0.03, 0.04],
                         help="offsets from the grasp height (m)")
     parser.add_argument("--scripts", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
+    parser.add_argument("--finger-open", type=float, default=FINGER_OPEN,
+                        help="the open fingers' inner faces from the centre line (m)")
+    parser.add_argument("--finger-width", type=float, default=FINGER_WIDTH,
+                        help="each pad's width across the grip (m)")
     args = parser.parse_args()
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
-    print(f"cup radius {CUP_RADIUS * 100:.1f} cm, finger opening {FINGER_OPEN * 100:.1f} cm, "
-          f"grasp height {CUP_GRASP_HEIGHT * 100:.1f} cm")
+    print(f"cup radius {CUP_RADIUS * 100:.1f} cm, finger opening {args.finger_open * 100:.1f} "
+          f"cm, pad width {args.finger_width * 100:.1f} cm, grasp height "
+          f"{CUP_GRASP_HEIGHT * 100:.1f} cm")
     # The gripper_around_cup setting puts the open fingers around the standing cup; here at
     # exactly the requested offset instead of a random one.
     offset = [0.0, 0.0, 0.0]
     coffee.CoffeeTask._around_cup_start = staticmethod(
         lambda xy, _rs: np.array([xy[0] + offset[0], xy[1] + offset[1],
                                   CUP_GRASP_HEIGHT + offset[2]]))
-    env = AvidEnv("coffee", "robot", setting="gripper_around_cup", seed=0)
+    env = AvidEnv("coffee", "robot", setting="gripper_around_cup", seed=0,
+                  task_kwargs={"finger_open": args.finger_open,
+                               "finger_width": args.finger_width})
     t0 = time.monotonic()
     cols = " ".join(f"{o * 100:+5.1f}" for o in args.offsets)
     for script in args.scripts:
-        for dz in args.dz:
-            ok = grid(env, offset, script, args.offsets, dz)
-            print(f"\n{script}, dz {dz * 100:+.1f} cm: picked up in {int(ok.sum())} / {ok.size} "
-                  f"(rows dy, columns dx, cm)\n   dy\\dx {cols}")
-            for dy, row in zip(args.offsets, ok, strict=True):
-                print(f"  {dy * 100:+5.1f} " + " ".join("    #" if v else "    ." for v in row))
+        for dz in [START_DZ[script]] if script in START_DZ else args.dz:
+            cells = grid(env, offset, script, args.offsets, dz)
+            counts = {c: int((cells == c).sum()) for c in "#Xt"}
+            print(f"\n{script}, dz {dz * 100:+.1f} cm: picked up in {counts['#']} / {cells.size}, "
+                  f"toppled {counts['X']}, tilted {counts['t']} (rows dy, columns dx, cm)\n"
+                  f"   dy\\dx {cols}")
+            for dy, row in zip(args.offsets, cells, strict=True):
+                print(f"  {dy * 100:+5.1f} " + " ".join(f"    {c}" for c in row))
     print(f"\n{time.monotonic() - t0:.0f} s")
 
 

@@ -10,6 +10,7 @@ from avid_rl.sim.arena import project_points
 from avid_rl.sim.embodiments import HAND_GEOMS
 from avid_rl.sim.paired import render_paired
 from avid_rl.sim.props import cup_outline
+from avid_rl.sim.sawyer import FINGER_WIDTH
 from avid_rl.sim.scripted import ScriptedController, run_demo
 
 COMBOS = [(t, e) for t in TASK_NAMES for e in ("robot", "human")]
@@ -156,15 +157,21 @@ def test_lift_height_asks_for_a_higher_lift():
     assert onsets[0.08] > onsets[0.04] and heights[0.08] > heights[0.04] + 0.02
 
 
-def test_finger_open_widens_the_open_grip_and_still_grasps():
+@pytest.mark.parametrize("width", [None, 0.05])
+def test_finger_open_widens_the_open_grip_and_still_grasps(width):
     """``finger_open`` moves the open fingers' inner faces that far from the centre line
-    (the clearance around the cup), the grip still reads 0 open and 1 closed, and the
-    scripted demo still picks the cup up with the wider gripper."""
-    env = make_composer_env("coffee", "robot", random_state=0, finger_open=0.065)
+    (the clearance around the cup), ``finger_width`` makes each pad that wide across the
+    grip (how far off its axis the cup is still held), the grip still reads 0 open and 1
+    closed, and the scripted demo still picks the cup up with the wider gripper."""
+    grip = {} if width is None else {"finger_width": width}
+    env = make_composer_env("coffee", "robot", random_state=0, finger_open=0.065, **grip)
     controller = ScriptedController("coffee", "robot", rng=0)
     ts = env.reset()
     arm = env.task.embodiment.arm
     assert arm.finger_opening(env.physics) == pytest.approx(0.065, abs=1e-3)
+    for side in ("left", "right"):
+        pad = env.physics.named.model.geom_size[f"sawyer/finger_{side}_pad"]
+        assert 2 * pad[1] == pytest.approx(width or FINGER_WIDTH)
     assert arm.grip_closure(env.physics) == pytest.approx(0.0, abs=1e-3)
     controller.reset(env)
     for _ in range(150):
@@ -256,6 +263,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"cup_spread": 1.5}, "cup_spread"),
     ({"lift_height": 0.0}, "lift_height"),
     ({"finger_open": 0.2}, "finger_open must be in"),
+    ({"finger_width": 0.1}, "finger_width must be in"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

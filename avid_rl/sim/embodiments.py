@@ -11,7 +11,7 @@ import numpy as np
 
 from avid_rl.sim.human import GRIP_RATE, HumanArm
 from avid_rl.sim.props import CUP_RADIUS, Cup, DrawerCabinet
-from avid_rl.sim.sawyer import FINGER_OPEN, Sawyer
+from avid_rl.sim.sawyer import FINGER_OPEN, FINGER_WIDTH, Sawyer
 
 GRASP_RADIUS = 0.045  # the human hand takes an object whose grasp point is this close
 # the geoms that make up each embodiment's hand (what a framing check must see)
@@ -76,9 +76,10 @@ class Embodiment:
 class RobotEmbodiment(Embodiment):
     name = "robot"
 
-    def __init__(self, *args, finger_open: float = FINGER_OPEN, **kwargs) -> None:
+    def __init__(self, *args, finger_open: float = FINGER_OPEN,
+                 finger_width: float = FINGER_WIDTH, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self.arm = Sawyer(finger_open=finger_open)
+        self.arm = Sawyer(finger_open=finger_open, finger_width=finger_width)
         self._pad_ids = None
 
     def install(self, arena) -> None:

@@ -41,6 +41,9 @@ TCP_OFFSET = 0.09  # tool centre point below the flange (between the finger pads
 FINGER_OPEN = 0.05  # inner face distance from the centre line when open (the lab's; a
 #                    task's ``finger_open`` widens it: 2 cm of clearance a side of the cup)
 FINGER_OPEN_RANGE = (0.04, 0.08)  # the openings a task may ask for (m)
+FINGER_WIDTH = 0.026  # each pad's width across the grip (y), the lab's; a task's
+#                       ``finger_width`` widens it: the cup is held off the axis that far
+FINGER_WIDTH_RANGE = (0.02, 0.06)  # the pad widths a task may ask for (m)
 PAD_BELOW_TCP = 0.024  # the finger pads reach this far below the tcp
 FINGER_CLOSED_TARGET = -0.006  # position target when closing (limit is 0), sets the force
 FINGER_KP = 500.0
@@ -74,13 +77,18 @@ class Sawyer(composer.Entity):
     """Arm + gripper. ``install(arena)`` adds the mocap target and the weld."""
 
     def _build(self, base_pos=(0.0, 0.62, -0.12), base_yaw: float = -np.pi / 2,
-               finger_open: float = FINGER_OPEN) -> None:
+               finger_open: float = FINGER_OPEN, finger_width: float = FINGER_WIDTH) -> None:
         lo, hi = FINGER_OPEN_RANGE
         if not lo <= float(finger_open) <= hi:
             raise ValueError(f"finger_open must be in [{lo}, {hi}] m (each open finger's inner "
                              f"face from the centre line; the cup's radius is 0.03), got "
                              f"{finger_open!r}")
+        lo, hi = FINGER_WIDTH_RANGE
+        if not lo <= float(finger_width) <= hi:
+            raise ValueError(f"finger_width must be in [{lo}, {hi}] m (each pad's width across "
+                             f"the grip; the lab's is {FINGER_WIDTH}), got {finger_width!r}")
         self.finger_open = float(finger_open)
+        self.finger_width = float(finger_width)
         root = mjcf.RootElement(model="sawyer")
         self._mjcf_root = root
         root.default.joint.damping = 4.0
@@ -126,13 +134,14 @@ class Sawyer(composer.Entity):
             joint = finger.add("joint", name=f"{name}_slide", type="slide",
                                axis=[side, 0, 0], range=[0.0, self.finger_open + 0.002],
                                limited=True, damping=5.0, armature=0.01)
-            finger.add("geom", name=f"{name}_pad", type="box", size=[0.007, 0.013, 0.032],
+            finger.add("geom", name=f"{name}_pad", type="box",
+                       size=[0.007, self.finger_width / 2, 0.032],
                        pos=[side * 0.007, 0, 0.032], rgba=GREY, mass=0.05,
                        friction=[1.6, 0.02, 0.002], condim=4, solref=[0.01, 1],
                        contype=1, conaffinity=1)
             # inner face flush with the pad's (it never shows inside the cup), outer face wider
             finger.add("geom", name=f"{name}_mark", type="box",
-                       size=[FINGER_MARK_HALF_WIDTH, 0.015, 0.030],
+                       size=[FINGER_MARK_HALF_WIDTH, self.finger_width / 2 + 0.002, 0.030],
                        pos=[side * FINGER_MARK_HALF_WIDTH, 0, 0.032], rgba=FINGER_MARK,
                        mass=0.0, contype=0, conaffinity=0)
             self._fingers.append(finger)

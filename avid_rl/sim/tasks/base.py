@@ -23,7 +23,7 @@ from avid_rl.sim.arena import (
 )
 from avid_rl.sim.embodiments import Embodiment, HumanEmbodiment, RobotEmbodiment
 from avid_rl.sim.props import CoffeeMachine, Cup, DrawerCabinet
-from avid_rl.sim.sawyer import FINGER_OPEN
+from avid_rl.sim.sawyer import FINGER_OPEN, FINGER_WIDTH
 
 DEFAULT_WORKSPACE_LOW = (-0.38, -0.28, 0.025)
 DEFAULT_WORKSPACE_HIGH = (0.38, 0.32, 0.42)
@@ -56,7 +56,7 @@ class AvidTask(composer.Task):
                  max_speed: float = 0.6, skin_range=(0.0, 1.0),
                  camera_pitch: float | None = None, camera_fovy: float | None = None,
                  camera_target=None, lift_height: float = LIFT_HEIGHT,
-                 finger_open: float = FINGER_OPEN) -> None:
+                 finger_open: float = FINGER_OPEN, finger_width: float = FINGER_WIDTH) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
         if not (np.isfinite(lift_height) and 0.0 < lift_height <= 0.2):
             raise ValueError(f"lift_height must be in (0, 0.2] m (how far above where it rests "
@@ -104,9 +104,10 @@ class AvidTask(composer.Task):
         self._arena = LabArena(shadows=shadows, framing=framing)
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
-        # the robot's open fingers (m from the centre line): a probe of the gripper's
-        # clearance around the cup; the human hand has none to set
-        grip = {"finger_open": float(finger_open)} if embodiment == "robot" else {}
+        # the robot's open fingers (m from the centre line) and its pads' width across the
+        # grip: probes of the gripper's clearance around the cup; the human hand has none
+        grip = ({"finger_open": float(finger_open), "finger_width": float(finger_width)}
+                if embodiment == "robot" else {})
         self.embodiment: Embodiment = cls(low, high, max_speed, **grip)
         self.embodiment.skin_range = skin_range
         self.embodiment.install(self._arena)
