@@ -151,6 +151,10 @@ diagnose:
   # frames with the open fingers placed by IK near the standing cup (half inside a
   # waypoint's window) added to the waypoints' classifiers: 0 = the robot data's alone
   waypoint_frames: 0
+  # rung 2 only: null, or a weight w > 0 that adds w * log C_up to every planning reward,
+  # C_up a privileged classifier of "the cup has not fallen over", so a rollout that knocks
+  # the cup over costs the planner something (C_stage alone scores it as a standing cup)
+  guard: null
 
 hydra:
   run:

@@ -159,6 +159,9 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
      "planned in legs only"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_frames=-5"], "waypoint_frames=-5"),
     (["diagnose.waypoint_frames=100"], "name a waypoint"),
+    (["diagnose.guard=0"], "diagnose.guard=0"),
+    (["diagnose.guard=yes"], "diagnose.guard='yes'"),
+    (["diagnose.rungs=[sim_planning]", "diagnose.guard=1.0"], "add privileged_reward"),
 ])
 def test_bad_waypoint_fails_before_writing(tmp_path: Path, overrides, match) -> None:
     with pytest.raises(ValueError, match=match):
@@ -349,6 +352,52 @@ def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
     policy.act(pixels, state, 2)
     assert planner.rewards == pytest.approx([math.log(0.01 + 0.1 * 0.5), math.log(0.01)])
     assert policy.prob(pixels, state, 1) == pytest.approx(0.01)  # the stage's own C
+
+
+def test_guard_adds_log_c_up_to_every_planning_reward_and_leaves_the_stop_test():
+    """``diagnose.guard=w``: every head's planning reward is log C + w log C_up, through
+    the waypoint legs too, and C > α (stop and pass tests) still reads the classifier's own."""
+    import math
+
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import Guarded, WaypointStagePolicy
+
+    class Fixed:  # the same C everywhere
+        def __init__(self, p: float) -> None:
+            self.p = p
+
+        def prob(self, latent, stage):
+            return torch.tensor([self.p])
+
+        def log_prob(self, latent, stage):
+            return torch.full(latent.shape[:-1], math.log(self.p))
+
+    up = Fixed(0.25)
+    planner = _Planner()
+    policy = WaypointStagePolicy(None, Guarded(Fixed(0.01), up, 2.0), planner, 4,
+                                 {"at_cup": Guarded(Fixed(0.5), up, 2.0)}, stage=1, alpha=0.8)
+    state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
+    pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
+    policy.reset()
+    policy.act(pixels, state, 1)  # the waypoint's leg (its C 0.5 <= α)
+    policy.act(pixels, state, 2)
+    guard = 2.0 * math.log(0.25)
+    assert planner.rewards == pytest.approx([math.log(0.5) + guard, math.log(0.01) + guard])
+    assert policy.prob(pixels, state, 1) == pytest.approx(0.01)
+
+
+def test_rung_two_with_the_guard_reports_how_it_reads_a_fallen_cup(tmp_path):
+    out = run_job(ladder_cfg(tmp_path, "task=coffee", "diagnose.rungs=[privileged_reward]",
+                             "diagnose.trials=1", "diagnose.guard=0.5"))
+    assert "+ 0.5 log C_up" in Path(out["report"]).read_text()
+    rung = [r for r in json.loads((tmp_path / "run" / "ladder.json").read_text())
+            if r["rung"] == "privileged_reward"][0]
+    guard = rung["explain"]["guard"]
+    assert guard["weight"] == 0.5 and 0.0 <= guard["false_alarms"] <= 1.0
+    # the smoke lab's few held-out episodes may hold no fallen cup: then no share, not NaN
+    assert (guard["fallen_caught"] is None) == (guard["fallen_frames"] == 0)
 
 
 def test_closest_to_cup_records_each_trials_nearest_approach_during_stage_one():

@@ -124,6 +124,15 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     elif int(d.get("waypoint_frames", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_frames sharpens the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
+    guard = d.get("guard")
+    if guard is not None:
+        if isinstance(guard, bool) or not isinstance(guard, (int, float)) or not guard > 0:
+            raise ValueError(f"diagnose.guard={guard!r}: the weight of log C_up (the cup has "
+                             f"not fallen over) in rung 2's planning rewards, a number > 0, "
+                             f"or null")
+        if "privileged_reward" not in rungs:
+            raise ValueError(f"diagnose.guard={guard!r} changes rung 2's planning only; add "
+                             f"privileged_reward to diagnose.rungs or drop it")
     from_run = Path(d.from_run) if d.get("from_run") else None
     if from_run is not None and not (from_run / "train" / "checkpoint.pt").is_file():
         raise FileNotFoundError(
@@ -233,14 +242,40 @@ def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Cal
     the positives, all others (at most 4,000) the negatives; ``classifier.build`` sizes it.
     ``placed`` (frames with the fingers placed near the cup, :mod:`.placed`) adds its own
     positives and negatives, all of them."""
-    from hydra.utils import instantiate
-
-    clf = instantiate(cfg.classifier.build, num_stages=1)
-    clf.other_positives_as_negatives = False
     labels = waypoint_labels(frames, waypoint)
     if not bool(labels.any()):
         raise ValueError(f"diagnose.waypoint={waypoint!r}: no robot frame holds it, so rung 2 "
                          f"has no positives for it")
+    extra = None if placed is None else (placed, waypoint_labels(placed, waypoint))
+    return _one_head_classifier(cfg, frames, labels, encode, extra)
+
+
+def cup_up_labels(frames: Any) -> torch.Tensor:
+    """bool ``[N]``: the cup has not fallen over (its axis within 60 degrees of vertical,
+    held or not), from the simulator's state."""
+    from avid_rl.sim.tasks import TOPPLED_COS
+
+    return frames.get(keys.STATE).get("cup_upright").reshape(-1) >= TOPPLED_COS
+
+
+def guard_classifier(cfg: DictConfig, frames: Any, encode: Callable) -> Any:
+    """The privileged classifier (head 1) of "the cup has not fallen over" that
+    ``diagnose.guard`` adds to rung 2's planning rewards."""
+    labels = cup_up_labels(frames)
+    if bool(labels.all()) or not bool(labels.any()):
+        raise ValueError("diagnose.guard needs robot frames with the cup fallen over and "
+                         "standing; this data holds only one of them")
+    return _one_head_classifier(cfg, frames, labels, encode)
+
+
+def _one_head_classifier(cfg: DictConfig, frames: Any, labels: torch.Tensor, encode: Callable,
+                         extra: tuple[Any, torch.Tensor] | None = None) -> Any:
+    """A privileged classifier (head 1) with ``labels``' frames as positives and the others
+    (at most 4,000) as negatives, plus all of ``extra`` = (frames, their labels)."""
+    from hydra.utils import instantiate
+
+    clf = instantiate(cfg.classifier.build, num_stages=1)
+    clf.other_positives_as_negatives = False
     pixels = frames.get(keys.PIXELS)
     neg = (~labels).nonzero().squeeze(-1)
     g = torch.Generator().manual_seed(int(cfg.seed))
@@ -248,14 +283,31 @@ def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Cal
         neg = neg[torch.randperm(len(neg), generator=g)[:4000]]
     clf.add_positives(1, pixels[labels])
     clf.add_negatives(1, pixels[neg])
-    if placed is not None:
-        inside = waypoint_labels(placed, waypoint)
+    if extra is not None:
+        more, inside = extra
         if bool(inside.any()):
-            clf.add_positives(1, placed.get(keys.PIXELS)[inside])
+            clf.add_positives(1, more.get(keys.PIXELS)[inside])
         if bool((~inside).any()):
-            clf.add_negatives(1, placed.get(keys.PIXELS)[~inside])
+            clf.add_negatives(1, more.get(keys.PIXELS)[~inside])
     clf.fit(encode=encode, steps=int(cfg.classifier.train.steps), stages=[1])
     return clf
+
+
+class Guarded:
+    """Classifiers whose planning reward also asks that the cup stay up: ``log_prob`` adds
+    ``weight * log C_up`` (head 1 of ``guard``) to every head's, so a rollout the model
+    predicts ends with the cup fallen over scores lower than one that leaves it standing;
+    ``prob`` (the stop and pass tests) is the classifiers' own. Rung 2 only."""
+
+    def __init__(self, classifiers: Any, guard: Any, weight: float) -> None:
+        self.classifiers, self.guard, self.weight = classifiers, guard, float(weight)
+
+    def log_prob(self, latents: torch.Tensor, stage: int) -> torch.Tensor:
+        return (self.classifiers.log_prob(latents, stage)
+                + self.weight * self.guard.log_prob(latents, 1))
+
+    def prob(self, latents: torch.Tensor, stage: int) -> torch.Tensor:
+        return self.classifiers.prob(latents, stage)
 
 
 class _WithWaypoint:
@@ -580,8 +632,24 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     planner = build_planner(cfg, world_model)
     waypoints = waypoint_names(cfg.diagnose.get("waypoint"))
     explain: dict[str, Any] = {}
+    guard_weight = cfg.diagnose.get("guard")
+    guard = None
+    if guard_weight is not None:
+        guard = guard_classifier(cfg, train, model.encode)
+        up = cup_up_labels(held_all)
+        with torch.no_grad():
+            fallen_read = guard.prob(held_latents, 1).reshape(-1) < 0.5
+
+        def share(m: torch.Tensor) -> float | None:  # of the held-out frames in ``m``
+            return float(fallen_read[m].float().mean()) if bool(m.any()) else None
+
+        explain["guard"] = {"weight": float(guard_weight), "fallen_frames": int((~up).sum()),
+                            "fallen_caught": share(~up), "false_alarms": share(up)}
+        clf_plan = Guarded(clf, guard, float(guard_weight))
+    else:
+        clf_plan = clf
     if not waypoints:
-        policy = LatentStagePolicy(model, clf, planner, env.action_dim)
+        policy = LatentStagePolicy(model, clf_plan, planner, env.action_dim)
     else:
         n_placed = int(cfg.diagnose.get("waypoint_frames", 0) or 0)
         placed = None
@@ -598,7 +666,10 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         weight = cfg.diagnose.get("waypoint_weight")
         wp_alpha = cfg.diagnose.get("waypoint_alpha")
         wp_alpha = alpha if wp_alpha is None else float(wp_alpha)
-        policy = WaypointStagePolicy(model, clf, planner, env.action_dim, classifiers,
+        if guard is not None:
+            classifiers = {name: Guarded(c, guard, float(guard_weight))
+                           for name, c in classifiers.items()}
+        policy = WaypointStagePolicy(model, clf_plan, planner, env.action_dim, classifiers,
                                      WAYPOINTS[waypoints[0]]["stage"], wp_alpha,
                                      None if weight is None else float(weight))
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
@@ -623,6 +694,13 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                  if explain["waypoint"]["placed_frames"] else "")
         text += (f"; waypoints {' -> '.join(waypoints)} before stage {policy.stage}, {how}"
                  f"{extra}, passed at C_waypoint > {policy.alpha:g}: {legs}")
+    if guard is not None:
+        g = explain["guard"]
+        caught, alarms = (("–" if v is None else f"{v:.0%}")
+                          for v in (g["fallen_caught"], g["false_alarms"]))
+        text += (f"; planning rewards + {g['weight']:g} log C_up (the cup not fallen over; "
+                 f"held out, C_up < 0.5 on {caught} of {g['fallen_frames']} fallen frames "
+                 f"and {alarms} of the others)")
     if tracked is not None:
         text += f"; {tracked.summary()}"
         explain["closest_to_cup_m"] = tracked.closest
