@@ -3,7 +3,7 @@
 The ladder's rung 2 never picks the cup up, so this asks whether the physics leaves the
 planner a fair target: the open gripper starts at a grid of offsets from the standing
 cup's grasp point (x along the fingers' travel, y across the pads, z along the cup), then
-one of four action scripts runs and the stage-1 predicate ("cup picked up": held, bottom
+one of six action scripts runs and the stage-1 predicate ("cup picked up": held, bottom
 4 cm up) is checked at every step:
 
 - ``close_then_lift``: close for 4 steps, then full-speed up for 6;
@@ -11,7 +11,10 @@ one of four action scripts runs and the stage-1 predicate ("cup picked up": held
 - ``lift_sideways``: close for 4 steps, then up while moving 0.7 of full speed in x and y;
 - ``descend_close_lift``: start with the pads 2 cm over the cup's rim (``--dz`` is ignored),
   come straight down to the grasp height in 4 steps, then ``close_then_lift``: the descent
-  rung 2 fails in, with the offset the latent misreads (about 2 cm per axis).
+  rung 2 fails in, with the offset the latent misreads (about 2 cm per axis);
+- ``push_full`` / ``push_half``: start 12 cm to the cup's -x side (plus the grid's dx), the
+  open fingers at the grasp height + ``--dz``, and move +x at full / half speed for 6
+  steps: does a sideways push knock the cup over, or slide it?
 
 Cells: ``#`` picked up, ``X`` the cup toppled (unrecoverable), ``t`` tilted past 15 degrees,
 ``.`` neither. ``--finger-open`` / ``--finger-width`` probe another gripper (the tasks'
@@ -46,9 +49,15 @@ SCRIPTS = {
     # 7.2 cm down at 3 cm a step (max_speed x control step), then a step to settle
     "descend_close_lift": ([(0, 0, -1, -1)] * 2 + [(0, 0, -0.4, -1), (0, 0, 0, -1)]
                            + _CLOSE_THEN_LIFT),
+    # open fingers pushed along x through the cup's place: 18 cm at full speed, 9 at half
+    "push_full": [(1, 0, 0, -1)] * 6,
+    "push_half": [(0.5, 0, 0, -1)] * 6,
 }
 # where a script starts, above the grasp height (m); the others start at each --dz
 START_DZ = {"descend_close_lift": CUP_HEIGHT + PAD_BELOW_TCP + 0.02 - CUP_GRASP_HEIGHT}
+# where a script starts along x, added to the grid's dx (m): the pushes start with the
+# leading finger 7 cm from the cup's axis, clear of it
+START_DX = {"push_full": -0.12, "push_half": -0.12}
 
 
 def grid(env: AvidEnv, offset: list[float], script: str, offsets: list[float],
@@ -59,7 +68,7 @@ def grid(env: AvidEnv, offset: list[float], script: str, offsets: list[float],
     out = np.full((len(offsets), len(offsets)), ".", dtype="<U1")
     for i, dy in enumerate(offsets):
         for j, dx in enumerate(offsets):
-            offset[:] = [dx, dy, dz]
+            offset[:] = [START_DX.get(script, 0.0) + dx, dy, dz]
             td = env.reset()
             picked = False
             for action in SCRIPTS[script]:

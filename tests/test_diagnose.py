@@ -268,6 +268,25 @@ class _Planner:
         return torch.zeros(4)
 
 
+class _Fixed:
+    """A stand-in classifier with the same C everywhere."""
+
+    def __init__(self, p: float) -> None:
+        self.p = p
+
+    def prob(self, latent, stage):
+        import torch
+
+        return torch.tensor([self.p])
+
+    def log_prob(self, latent, stage):
+        import math
+
+        import torch
+
+        return torch.full(latent.shape[:-1], math.log(self.p))
+
+
 def test_waypoint_policy_plans_to_the_waypoint_first_then_to_the_stage():
     """Each segment towards the waypoint's stage plans on log C_waypoint until C_waypoint
     > α, then on the stage's own C for the rest of the segment; other stages never see it."""
@@ -332,18 +351,8 @@ def test_waypoint_weight_makes_one_reward_and_leaves_the_stop_test_the_stages():
     from avid_rl import keys
     from avid_rl.diagnostics.ladder import WaypointStagePolicy
 
-    class Fixed:  # the same C everywhere
-        def __init__(self, p: float) -> None:
-            self.p = p
-
-        def prob(self, latent, stage):
-            return torch.tensor([self.p])
-
-        def log_prob(self, latent, stage):
-            return torch.full(latent.shape[:-1], math.log(self.p))
-
     planner = _Planner()
-    policy = WaypointStagePolicy(None, Fixed(0.01), planner, 4, {"at_cup": Fixed(0.5)},
+    policy = WaypointStagePolicy(None, _Fixed(0.01), planner, 4, {"at_cup": _Fixed(0.5)},
                                  stage=1, alpha=0.8, weight=0.1)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
@@ -364,20 +373,10 @@ def test_guard_adds_log_c_up_to_every_planning_reward_and_leaves_the_stop_test()
     from avid_rl import keys
     from avid_rl.diagnostics.ladder import Guarded, WaypointStagePolicy
 
-    class Fixed:  # the same C everywhere
-        def __init__(self, p: float) -> None:
-            self.p = p
-
-        def prob(self, latent, stage):
-            return torch.tensor([self.p])
-
-        def log_prob(self, latent, stage):
-            return torch.full(latent.shape[:-1], math.log(self.p))
-
-    up = Fixed(0.25)
+    up = _Fixed(0.25)
     planner = _Planner()
-    policy = WaypointStagePolicy(None, Guarded(Fixed(0.01), up, 2.0), planner, 4,
-                                 {"at_cup": Guarded(Fixed(0.5), up, 2.0)}, stage=1, alpha=0.8)
+    policy = WaypointStagePolicy(None, Guarded(_Fixed(0.01), up, 2.0), planner, 4,
+                                 {"at_cup": Guarded(_Fixed(0.5), up, 2.0)}, stage=1, alpha=0.8)
     state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
     pixels = torch.zeros(8, 8, 3, dtype=torch.uint8)
     policy.reset()
