@@ -16,8 +16,10 @@ a model that always predicts a fall would get wrong).
 It does so on the world model's held-out episodes, on ``--new-episodes`` random episodes
 recorded now in the settings that start the fingers at the cup (``NEAR_CUP_SETTINGS``,
 seeds from ``NEW_SEED``, which the model never saw) and on its training episodes
-(optimistic). It writes a PNG of the rates on the new episodes (``--out``) and a strip of
-true and predicted frames of their first events. It reads the simulator's state: a
+(optimistic). A second probe, fit on the even new episodes too, reads the odd ones' knocks:
+whether the latent holds them and only the probe fitted elsewhere misses them. It writes
+a PNG of the rates on the new episodes (``--out``) and a strip of true and predicted
+frames of their first events. It reads the simulator's state: a
 diagnostic only.
 
     MUJOCO_GL=egl PYTHONPATH=benchmarks:. .venv/bin/python \
@@ -260,8 +262,41 @@ def main() -> None:
 
             iio.imwrite(strip, image_grid(rows.numpy()))
             print(f"wrote {args.out} and {strip} (rows: true, predicted, per event)")
+    if "new" in splits:
+        result["probe_ceiling"] = probe_ceiling(model, splits["new"], z_train, upright, probe,
+                                                args.lead, args.after)
     Path(args.out).with_suffix(".json").write_text(json.dumps(result, indent=1))
     print(f"{time.time() - start:.0f} s; rerun: {result['command']}")
+
+
+def probe_ceiling(model, new, z_train, upright, probe, lead: int, after: int) -> dict:
+    """Whether the latent holds the new scenes' fallen cups and only the probe fails to
+    carry over: a second probe also fits the even new episodes' frames, and both read the
+    events of the odd ones. Returns the shares read "fallen" per step for each probe."""
+    from bench_latent_probe import fit_probe
+
+    from avid_rl import keys
+    from avid_rl.runs.phases import encode as encode_means
+
+    even = new.get(keys.EPISODE) % 2 == 0
+    fit, scored = new[even], new[~even]
+    z_fit = encode_means(model, fit.get(keys.PIXELS))
+    up_fit = fit.get(keys.STATE).get("cup_upright").float().reshape(len(fit), 1)
+    wider = fit_probe(torch.cat([z_train, z_fit]), torch.cat([upright, up_fit]))
+    events = topple_events(scored, lead, after)
+    out = {"events": len(events)}
+    if not events:
+        print("probe ceiling: no knock in the odd new episodes")
+        return out
+    print(f"\nprobe ceiling, {len(events)} knocks in the odd new episodes (step +{after}): "
+          f"truth / encoded / predicted")
+    for name, fn in (("training episodes", probe),
+                     ("training + even new episodes", lambda z: wider(z).flatten())):
+        r = rates(model, scored, events, lead, after, fn)
+        out[name] = {k: r[k] for k in ("truth", "encoded", "predicted")}
+        print(f"  probe fit on {name}: {r['truth'][-1]:.2f} / {r['encoded'][-1]:.2f} / "
+              f"{r['predicted'][-1]:.2f}")
+    return out
 
 
 if __name__ == "__main__":
