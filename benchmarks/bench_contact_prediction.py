@@ -17,7 +17,10 @@ It does so on the world model's held-out episodes, on ``--new-episodes`` random 
 recorded now in the settings that start the fingers at the cup (``NEAR_CUP_SETTINGS``,
 seeds from ``NEW_SEED``, which the model never saw) and on its training episodes
 (optimistic). A second probe, fit on the even new episodes too, reads the odd ones' knocks:
-whether the latent holds them and only the probe fitted elsewhere misses them. It writes
+whether the latent holds them and only the probe fitted elsewhere misses them.
+``--pixel-steps N`` trains the world model's conv encoder supervised on the pixels to the
+cup's axis (training and even new episodes) and reads the same knocks from the frames:
+what the frames hold, the latent's ceiling. It writes
 a PNG of the rates on the new episodes (``--out``) and a strip of true and predicted
 frames of their first events. It reads the simulator's state: a
 diagnostic only.
@@ -188,6 +191,9 @@ def main() -> None:
                         help="near misses: the tcp this close to the cup (m, xy)")
     parser.add_argument("--new-episodes", type=int, default=200,
                         help="random episodes to record now at the cup (0: none)")
+    parser.add_argument("--pixel-steps", type=int, default=0,
+                        help="also train the conv encoder supervised on pixels -> the cup's "
+                             "axis for this many steps: what the frames hold (0: skip)")
     parser.add_argument("--out", default="outputs/bench/contact_prediction.png")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
     args = parser.parse_args()
@@ -265,8 +271,39 @@ def main() -> None:
     if "new" in splits:
         result["probe_ceiling"] = probe_ceiling(model, splits["new"], z_train, upright, probe,
                                                 args.lead, args.after)
+        if args.pixel_steps:
+            result["pixel_ceiling"] = pixel_ceiling(
+                train.frames, splits["new"], args.pixel_steps,
+                int(cfg.world_model.build.channels), args.lead, args.after)
     Path(args.out).with_suffix(".json").write_text(json.dumps(result, indent=1))
     print(f"{time.time() - start:.0f} s; rerun: {result['command']}")
+
+
+def pixel_ceiling(train, new, steps: int, channels: int, lead: int, after: int) -> dict:
+    """What the frames themselves hold: the world model's conv encoder trained supervised
+    on pixels -> the cup's axis z, on the training episodes and the even new ones, reads the
+    odd new episodes' knocks from their true frames (shares read "fallen" per step)."""
+    from bench_latent_probe import fit_pixel_probe
+
+    from avid_rl import keys
+    from avid_rl.sim.tasks import TOPPLED_COS
+
+    even = new.get(keys.EPISODE) % 2 == 0
+    fit, scored = torch.cat([train, new[even]]), new[~even]
+    read = fit_pixel_probe(fit.get(keys.PIXELS),
+                           fit.get(keys.STATE).get("cup_upright").float().reshape(len(fit), 1),
+                           steps, channels)
+    events = topple_events(scored, lead, after)
+    if not events:
+        return {"events": 0}
+    idx = torch.tensor(events)[:, None] + torch.arange(-lead, after + 1)[None]
+    px = scored.get(keys.PIXELS)[idx.flatten()]
+    fallen = (read(px).reshape(idx.shape) < TOPPLED_COS).float().mean(0).tolist()
+    truth = (scored.get(keys.STATE).get("cup_upright").flatten()[idx] < TOPPLED_COS
+             ).float().mean(0).tolist()
+    print(f"  a conv encoder trained supervised on the pixels ({steps} steps) reads "
+          f"{fallen[-1]:.2f} (truth {truth[-1]:.2f}) at step +{after}")
+    return {"events": len(events), "steps": steps, "truth": truth, "pixels": fallen}
 
 
 def probe_ceiling(model, new, z_train, upright, probe, lead: int, after: int) -> dict:

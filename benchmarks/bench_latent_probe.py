@@ -130,10 +130,9 @@ def action_embedding(z: torch.Tensor, actions: torch.Tensor, episode: torch.Tens
     return lambda latent: net((latent - zm) / zs)
 
 
-def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int,
-                   seed: int = 0) -> list[float]:
-    """Held-out R^2 of the world model's conv encoder trained *supervised* on pixels -> y:
-    what this architecture can read from the frames when asked, the ceiling for the latent."""
+def fit_pixel_probe(px_train, y_train, steps: int, channels: int, seed: int = 0):
+    """The world model's conv encoder trained *supervised* on pixels -> y, as a callable on
+    uint8 pixels: what this architecture can read from the frames when asked."""
     from avid_rl.world_model.model import ConvEncoder
 
     g = torch.Generator().manual_seed(seed)
@@ -147,8 +146,19 @@ def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int
         opt.zero_grad()
         loss.backward()
         opt.step()
-    with torch.no_grad():
-        pred = torch.cat([net(p)[0] for p in px_held.split(256)]) * ys + ym
+    net.requires_grad_(False)
+
+    def read(px: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.cat([net(p)[0] for p in px.split(256)]) * ys + ym
+
+    return read
+
+
+def pixel_probe_r2(px_train, y_train, px_held, y_held, steps: int, channels: int,
+                   seed: int = 0) -> list[float]:
+    """Held-out R^2 of :func:`fit_pixel_probe`: the ceiling for the latent."""
+    pred = fit_pixel_probe(px_train, y_train, steps, channels, seed)(px_held)
     res = ((pred - y_held) ** 2).sum(0) / ((y_held - y_held.mean(0)) ** 2).sum(0).clamp_min(1e-12)
     return [round(1.0 - float(r), 3) for r in res]
 
