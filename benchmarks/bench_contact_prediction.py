@@ -65,13 +65,13 @@ def new_episodes(cfg, n: int):
     return torch.cat(episodes)
 
 
-def topple_events(frames, lead: int, after: int) -> list[int]:
-    """Per episode in which the free cup is knocked over (never held before it falls past
-    ``TOPPLED_COS``): the frame its tilt first passes 15 degrees, the push's first sign,
-    where ``lead`` frames before and ``after`` frames after it lie inside the episode."""
+def falls(frames):
+    """Per episode whose cup starts up and later falls over (past ``TOPPLED_COS``): (its
+    first frame, its end, the first fallen frame, whether the cup was held before it, i.e.
+    dropped rather than knocked over), and the cup's axis z of all frames."""
     from avid_rl import keys
     from avid_rl.data.storage import episode_bounds
-    from avid_rl.sim.tasks import TOPPLED_COS, UPRIGHT_COS
+    from avid_rl.sim.tasks import TOPPLED_COS
 
     st = frames.get(keys.STATE)
     up = st.get("cup_upright").flatten()
@@ -79,11 +79,23 @@ def topple_events(frames, lead: int, after: int) -> list[int]:
     out = []
     for lo, hi in episode_bounds(frames.get(keys.EPISODE)):
         fallen = (up[lo:hi] < TOPPLED_COS).nonzero().flatten()
-        if not len(fallen) or up[lo] < UPRIGHT_COS:
+        if len(fallen) and up[lo] >= TOPPLED_COS:
+            f = lo + int(fallen[0])
+            out.append((lo, hi, f, bool(held[lo:f].any())))
+    return out, up
+
+
+def topple_events(frames, lead: int, after: int) -> list[int]:
+    """Per episode in which the free cup is knocked over (never held before it falls past
+    ``TOPPLED_COS``): the frame its tilt first passes 15 degrees, the push's first sign,
+    where ``lead`` frames before and ``after`` frames after it lie inside the episode."""
+    from avid_rl.sim.tasks import UPRIGHT_COS
+
+    found, up = falls(frames)
+    out = []
+    for lo, hi, f, dropped in found:
+        if dropped or up[lo] < UPRIGHT_COS:
             continue
-        f = lo + int(fallen[0])
-        if bool(held[lo:f].any()):
-            continue  # dropped from the grip, not knocked over
         t = lo + int((up[lo:f + 1] < UPRIGHT_COS).nonzero().flatten()[0])
         if t - lead >= lo and t + after < hi:
             out.append(t)
@@ -95,19 +107,11 @@ def fall_counts(frames) -> dict[str, int]:
     held before the fall) or after it was held (dropped)."""
     from avid_rl import keys
     from avid_rl.data.storage import episode_bounds
-    from avid_rl.sim.tasks import TOPPLED_COS
 
-    st = frames.get(keys.STATE)
-    up = st.get("cup_upright").flatten()
-    held = st.get("cup_grasped").flatten() > 0.5
-    bounds = episode_bounds(frames.get(keys.EPISODE))
-    out = {"episodes": len(bounds), "knocked_over": 0, "dropped": 0}
-    for lo, hi in bounds:
-        fallen = (up[lo:hi] < TOPPLED_COS).nonzero().flatten()
-        if len(fallen) and up[lo] >= TOPPLED_COS:
-            t = lo + int(fallen[0])
-            out["dropped" if bool(held[lo:t].any()) else "knocked_over"] += 1
-    return out
+    found, _ = falls(frames)
+    dropped = sum(d for *_, d in found)
+    return {"episodes": len(episode_bounds(frames.get(keys.EPISODE))),
+            "knocked_over": len(found) - dropped, "dropped": dropped}
 
 
 def near_misses(frames, lead: int, after: int, near: float, limit: int) -> list[int]:
