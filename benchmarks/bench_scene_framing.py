@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 import avid_rl  # noqa: F401  (MUJOCO_GL, torch before dm_control)
-from avid_rl.sim import TASK_NAMES, make_composer_env, settings_for
+from avid_rl.sim import make_composer_env, settings_for
 from avid_rl.sim.arena import project_points
 from avid_rl.sim.embodiments import HAND_GEOMS
 from avid_rl.sim.paired import apply_robot_state, robot_state_from_human
@@ -165,7 +165,7 @@ def main() -> None:
                         help="PNG of the same grid from an older build, stacked above")
     args = parser.parse_args()
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
-    for task in TASK_NAMES:
+    for task in VISIBLE_CUP:  # reach is the coffee scene: nothing of its own to frame
         stats = framing_stats(task, args.seeds, args.image_size)
         w = stats["width"]
         print(f"{task:14s} cup projected width px: min {w.min():.2f}, median "

@@ -19,6 +19,11 @@ cached world model of the given overrides and prints
   over all those frames and over those within 10 cm (xy) of the cup, where the waypoint's
   2 cm window has to be told apart from the hover and the near miss.
 
+``--pixel-steps N`` adds the ceiling: the world model's own conv encoder trained *supervised*
+on the same training frames' pixels to the same quantities for N steps
+(``bench_latent_probe.fit_pixel_probe``), scored on the same held-out frames. What the
+frames hold of the relation, against what the latent holds.
+
 ``--placed N`` trains the classifier with rung 2's ``diagnose.waypoint_frames`` as well (N
 frames with the open fingers placed by IK near the standing cup,
 :mod:`avid_rl.diagnostics.placed`) and also scores 1,000 placed frames of other scenes.
@@ -28,7 +33,8 @@ Everything here reads the simulator's state: it is a diagnostic only, never AVID
 Usage:
 
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_waypoint.py \\
-        [--waypoint above_cup] [--placed 4000] -- task=coffee threads=2 [overrides]
+        [--waypoint above_cup] [--placed 4000] [--pixel-steps 3000] \\
+        -- task=coffee threads=2 [overrides]
 """
 
 from __future__ import annotations
@@ -102,6 +108,9 @@ def main() -> None:
                         help="train the classifier with this many frames placed near the cup "
                              "as well (rung 2's diagnose.waypoint_frames) and score 1,000 "
                              "more, placed from other scenes")
+    parser.add_argument("--pixel-steps", type=int, default=0,
+                        help="also train the conv encoder supervised on pixels -> the "
+                             "probe's quantities for this many steps: the frames' ceiling")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides (after --)")
     args = parser.parse_args()
 
@@ -215,25 +224,41 @@ def main() -> None:
         probe = fit_probe(z_tr, q_tr[name])
         with torch.no_grad():
             probes[name] = probe_errors(probe(z_he), q_he[name], near)
-    print(f"what the latent holds (MLP probe, {len(tr)} training / {len(he)} held-out frames "
-          f"with the cup standing; near = within {100 * NEAR_CUP:.0f} cm of the cup in xy):")
-    print("| quantity | held-out R^2 per axis | error, median / 90 % (cm) | near the "
+    readers = {"latent (MLP probe)": probes}
+    if args.pixel_steps:  # one supervised conv for all quantities, split by column
+        from bench_latent_probe import fit_pixel_probe
+
+        read = fit_pixel_probe(tr.get(keys.PIXELS), torch.cat(list(q_tr.values()), 1),
+                               args.pixel_steps, int(cfg.world_model.build.channels),
+                               int(cfg.seed))
+        cols = torch.cat([torch.full((v.shape[1],), i) for i, v in enumerate(q_tr.values())])
+        pred = read(he.get(keys.PIXELS))
+        readers[f"pixels (supervised conv, {args.pixel_steps} steps)"] = {
+            name: probe_errors(pred[:, cols == i], q_he[name], near)
+            for i, name in enumerate(q_tr)}
+    print(f"what the latent holds ({len(tr)} training / {len(he)} held-out frames with the "
+          f"cup standing; near = within {100 * NEAR_CUP:.0f} cm of the cup in xy):")
+    print("| reader | quantity | held-out R^2 per axis | error, median / 90 % (cm) | near the "
           "cup | near, per axis (cm) |")
-    print("|---|---|---|---|---|")
-    for name, row in probes.items():
-        a, n = row["all"], row["near"]
-        print(f"| {name} | {row['r2']} | {a['median_cm']} / {a['p90_cm']} | "
-              f"{n['median_cm']} / {n['p90_cm']} ({n['frames']} frames) | "
-              f"{row['near_axis_median_cm']} |")
+    print("|---|---|---|---|---|---|")
+    for reader, rows in readers.items():
+        for name, row in rows.items():
+            a, n = row["all"], row["near"]
+            print(f"| {reader} | {name} | {row['r2']} | {a['median_cm']} / {a['p90_cm']} | "
+                  f"{n['median_cm']} / {n['p90_cm']} ({n['frames']} frames) | "
+                  f"{row['near_axis_median_cm']} |")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"overrides": args.overrides, "waypoint": args.waypoint,
                                "held_out": summary,
                                "by_height": by_height, "by_offset": by_offset,
-                               "probe": probes}, indent=2))
+                               "probe": probes,
+                               "pixel_probe": readers.get(
+                                   f"pixels (supervised conv, {args.pixel_steps} steps)")},
+                              indent=2))
     print(f"wrote {out} ({time.time() - start:.1f} s). Rerun: MUJOCO_GL=egl PYTHONPATH=. "
-          f".venv/bin/python benchmarks/bench_waypoint.py [--waypoint above_cup] -- "
-          f"task=coffee threads=2 [overrides]")
+          f".venv/bin/python benchmarks/bench_waypoint.py [--waypoint above_cup] "
+          f"[--pixel-steps N] -- task=coffee threads=2 [overrides]")
 
 
 if __name__ == "__main__":
