@@ -426,3 +426,40 @@ def test_closest_to_cup_records_each_trials_nearest_approach_during_stage_one():
             tracked.act(None, _cup_state([0.0, 0.0, g + dz]), stage)
     assert tracked.closest == pytest.approx([0.1, 0.05])
     assert "median 0.075 m" in tracked.summary() and "in 0 of 2" in tracked.summary()
+
+
+def test_closest_to_cup_records_the_cup_at_c1s_first_pass_of_alpha():
+    import torch
+
+    from avid_rl.diagnostics.ladder import ClosestToCup
+
+    class Scripted:  # C_1 reads the frame's "score"
+        def reset(self) -> None:
+            pass
+
+        def reseed(self, seed: int) -> None:
+            pass
+
+        def prob(self, pixels, state, stage):
+            return float(state["score"])
+
+        def act(self, pixels, state, stage):
+            return torch.zeros(4)
+
+    def frame(score, done=0.0, grasped=0.0):
+        return {**_cup_state([0.0, 0.0, 0.1], grasped=grasped), "score": score,
+                "predicates": torch.tensor([done, 0.0, 0.0])}
+
+    tracked = ClosestToCup(Scripted(), alpha=0.8)
+    trials = ([frame(0.3), frame(0.9, grasped=1.0), frame(0.95, done=1.0)],  # held, too early
+              [frame(0.9, done=1.0, grasped=1.0)],                            # done
+              [frame(0.5), frame(0.85)],                                      # free
+              [frame(0.2)],                                                   # never
+              [frame(0.99)])                                                  # stage 2 only
+    for i, trial in enumerate(trials):
+        tracked.reseed(i)
+        for f in trial:
+            tracked.prob(None, f, 2 if i == 4 else 1)
+    assert tracked.first_stops == ["held", "done", "free", None, None]
+    assert ("C_1 first passes α in 3 of 5 trials: stage 1 done 1, the cup in the pads but "
+            "not yet lifted 1, not held 1") in tracked.summary()

@@ -403,11 +403,16 @@ class ClosestToCup:
     """A rung-2 policy, unchanged, that records from the simulator's state (a diagnostic
     only, never a decision) how close each trial's tcp comes to the cup's grasp point
     while the policy works towards stage 1 (``closest``, m, one entry a trial): how far the
-    approach carries the fingers when the stage is not done."""
+    approach carries the fingers when the stage is not done. With ``alpha`` it also records
+    the cup at the first frame of each trial where C_1 passes alpha (``first_stops``: None
+    if it never does, else "done" / "held" (in the pads, stage 1 not yet done) / "free"):
+    whether the stop test ends grasps before the lift counts."""
 
-    def __init__(self, policy: Any) -> None:
+    def __init__(self, policy: Any, alpha: float | None = None) -> None:
         self.policy = policy
+        self.alpha = alpha
         self.closest: list[float] = []
+        self.first_stops: list[str | None] = []
 
     def reset(self) -> None:
         self.policy.reset()
@@ -415,9 +420,17 @@ class ClosestToCup:
     def reseed(self, seed: int) -> None:
         self.policy.reseed(seed)  # a trial starts
         self.closest.append(float("inf"))
+        self.first_stops.append(None)
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
-        return self.policy.prob(pixels, state, stage)
+        p = self.policy.prob(pixels, state, stage)
+        if (self.alpha is not None and stage == 1 and self.first_stops
+                and self.first_stops[-1] is None and float(p) > self.alpha
+                and state.get("predicates") is not None):
+            done = bool(torch.as_tensor(state["predicates"]).reshape(-1)[0] > 0.5)
+            held = bool(torch.as_tensor(state["cup_grasped"]).reshape(-1)[0] > 0.5)
+            self.first_stops[-1] = "done" if done else ("held" if held else "free")
+        return p
 
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
         from avid_rl.sim.props import CUP_GRASP_HEIGHT
@@ -433,9 +446,15 @@ class ClosestToCup:
         if not self.closest:
             return "no trial"
         near = sum(d <= 0.02 for d in self.closest)
-        return (f"the tcp's closest to the cup's grasp point in a trial (stage 1): median "
+        text = (f"the tcp's closest to the cup's grasp point in a trial (stage 1): median "
                 f"{np.median(self.closest):.3f} m, within 2 cm in {near} of "
                 f"{len(self.closest)}")
+        if self.alpha is not None:
+            n = {k: self.first_stops.count(k) for k in ("done", "held", "free")}
+            text += (f"; C_1 first passes α in {sum(n.values())} of {len(self.first_stops)} "
+                     f"trials: stage 1 done {n['done']}, the cup in the pads but not yet "
+                     f"lifted {n['held']}, not held {n['free']}")
+        return text
 
 
 def _robot_frames(data: dict[str, Any]) -> list[Any]:
@@ -674,7 +693,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                                      None if weight is None else float(weight))
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
                                "placed_frames": n_placed, "counts": policy.counts}
-    tracked = ClosestToCup(policy) if cfg.task.name in CUP_FIRST_TASKS else None
+    tracked = ClosestToCup(policy, alpha) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
     errs = ", ".join(f"k={k.split('_')[-1]} {v:.2f}" for k, v in wm_err.items()
@@ -704,6 +723,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     if tracked is not None:
         text += f"; {tracked.summary()}"
         explain["closest_to_cup_m"] = tracked.closest
+        explain["first_stops"] = tracked.first_stops
     return result, {"world_model": wm_err, "held_out_pr": pr, **explain, "text": text}
 
 
