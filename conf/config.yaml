@@ -151,6 +151,11 @@ diagnose:
   # frames with the open fingers placed by IK near the standing cup (half inside a
   # waypoint's window) added to the waypoints' classifiers: 0 = the robot data's alone
   waypoint_frames: 0
+  # rounds of Algorithm 1's refinement for the waypoints' classifiers, the simulator as the
+  # oracle: each round plays waypoint_refine_trials trials on seeds of its own (80000+),
+  # labels the frame at every pass by the waypoint's predicate and refits on all of them
+  waypoint_refine: 0
+  waypoint_refine_trials: 10
   # rung 2 only: null, or a weight w > 0 that adds w * log C_up to every planning reward,
   # C_up a privileged classifier of "the cup has not fallen over", so a rollout that knocks
   # the cup over costs the planner something (C_stage alone scores it as a standing cup)

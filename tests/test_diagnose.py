@@ -159,6 +159,12 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
      "planned in legs only"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_frames=-5"], "waypoint_frames=-5"),
     (["diagnose.waypoint_frames=100"], "name a waypoint"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=-1"], "waypoint_refine=-1"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=1",
+      "diagnose.waypoint_refine_trials=0"], "waypoint_refine_trials=0"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=2",
+      "diagnose.waypoint_weight=0.5"], "drop one of them"),
+    (["diagnose.waypoint_refine=2"], "name a waypoint"),
     (["diagnose.guard=0"], "diagnose.guard=0"),
     (["diagnose.guard=yes"], "diagnose.guard='yes'"),
     (["diagnose.rungs=[sim_planning]", "diagnose.guard=1.0"], "add privileged_reward"),
@@ -232,6 +238,48 @@ def test_rung_two_plans_via_a_waypoint_with_placed_frames(tmp_path):
             if r["rung"] == "privileged_reward"][0]
     counts = rung["explain"]["waypoint"]["counts"]
     assert counts["segments"] >= 2 and set(counts["passed"]) == {"above_cup", "at_cup"}
+
+
+def test_rung_two_refines_the_waypoint_on_the_planners_passes(tmp_path):
+    """``diagnose.waypoint_refine=R``: R rounds of trials on seeds of their own, each
+    mining the frames where the waypoint's classifier passed; the ladder reports per round
+    how many passes the simulator confirmed."""
+    out = run_job(ladder_cfg(tmp_path, "task=coffee", "diagnose.rungs=[privileged_reward]",
+                             "diagnose.trials=1", "diagnose.waypoint=at_cup",
+                             "diagnose.waypoint_alpha=0.05", "diagnose.waypoint_refine=2",
+                             "diagnose.waypoint_refine_trials=1"))
+    md = Path(out["report"]).read_text()
+    assert "refined on the planner's passes (round 1: " in md and "round 2: " in md
+    rung = [r for r in json.loads((tmp_path / "run" / "ladder.json").read_text())
+            if r["rung"] == "privileged_reward"][0]
+    refined = rung["explain"]["waypoint"]["refined"]
+    assert [h["round"] for h in refined] == [1, 2]
+    assert all(0 <= h["truly"] <= h["passes"] for h in refined)
+    assert refined[0]["passes"] > 0  # at a C of 0.05 the smoke lab's planner passes it
+    # the evaluation's counts start after the refinement
+    assert rung["explain"]["waypoint"]["counts"]["segments"] >= 1
+
+
+def test_waypoint_policy_keeps_a_copy_of_each_pass_frame_when_asked():
+    import torch
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import WaypointStagePolicy
+
+    policy = WaypointStagePolicy(None, _Scores(1.0, []), _Planner(), 4,
+                                 {"at_cup": _Scores(-1.0, [0.1, 0.9])}, stage=1, alpha=0.8)
+    policy.pass_frames = []
+    state = {**_cup_state([0.0, 0.0, 0.05]), keys.LATENT: torch.zeros(1, 3)}
+    pixels = torch.full((8, 8, 3), 7, dtype=torch.uint8)
+    policy.reset()
+    policy.act(pixels, state, 1)  # C 0.1: no pass
+    policy.act(pixels, state, 1)  # C 0.9: the pass
+    pixels.zero_()
+    state["ee_pos"][0] = 1.0  # the env moves on: the recorded frame does not
+    assert len(policy.pass_frames) == 1
+    px, st = policy.pass_frames[0]
+    assert int(px.min()) == 7 and float(st["ee_pos"][0]) == 0.0
+    assert set(st) == {"ee_pos", "cup_pos", "cup_upright", "cup_grasped"}
 
 
 class _Scores:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
+from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.learning.evaluate import EvalResult, LatentStagePolicy, evaluate_policy
@@ -118,11 +119,27 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             raise ValueError(f"diagnose.waypoint_frames={frames!r}: how many frames with the "
                              f"fingers placed near the cup to add to the waypoints' "
                              f"classifiers, an int >= 0")
+        rounds = d.get("waypoint_refine", 0)
+        if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 0:
+            raise ValueError(f"diagnose.waypoint_refine={rounds!r}: rounds of refining the "
+                             f"waypoints' classifiers on the planner's passes, an int >= 0")
+        refine_trials = d.get("waypoint_refine_trials", 10)
+        if (not isinstance(refine_trials, int) or isinstance(refine_trials, bool)
+                or refine_trials < 1):
+            raise ValueError(f"diagnose.waypoint_refine_trials={refine_trials!r}: trials per "
+                             f"refinement round, an int >= 1")
+        if rounds and weight is not None:
+            raise ValueError(f"diagnose.waypoint_refine={rounds} refines the legs' pass test; "
+                             f"with diagnose.waypoint_weight={weight!r} nothing passes a "
+                             f"waypoint: drop one of them")
         if "privileged_reward" not in rungs:
             raise ValueError(f"diagnose.waypoint={shown!r} changes rung 2's planning only; "
                              f"add privileged_reward to diagnose.rungs or drop it")
     elif int(d.get("waypoint_frames", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_frames sharpens the waypoints' classifiers; name "
+                         "a waypoint (diagnose.waypoint=at_cup) or drop it")
+    elif int(d.get("waypoint_refine", 0) or 0) > 0:
+        raise ValueError("diagnose.waypoint_refine refines the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
     guard = d.get("guard")
     if guard is not None:
@@ -325,6 +342,9 @@ class _WithWaypoint:
         return torch.logaddexp(own, self.log_weight + self.waypoint.log_prob(latents, 1))
 
 
+WAYPOINT_STATE = ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")  # what waypoint_labels reads
+
+
 class WaypointStagePolicy(LatentStagePolicy):
     """AVID's latent policy with waypoints before one stage, in one of two ways.
 
@@ -356,6 +376,8 @@ class WaypointStagePolicy(LatentStagePolicy):
         self.leg: int | None = None  # the waypoint this segment plans to; None: no step yet
         self.counts = {"segments": 0, "passed": dict.fromkeys(self.waypoints, 0),
                        "passed_truly": dict.fromkeys(self.waypoints, 0)}
+        # frames at each pass (pixels, state), while a list: refine_waypoints' mining
+        self.pass_frames: list[tuple[torch.Tensor, dict[str, Any]]] | None = None
 
     def reset(self) -> None:
         super().reset()
@@ -381,6 +403,10 @@ class WaypointStagePolicy(LatentStagePolicy):
                     break  # one reward: the stage's C with the waypoint mixed in
                 self.counts["passed"][name] += 1
                 self.counts["passed_truly"][name] += int(self._holds(state, name))
+                if self.pass_frames is not None:  # copies: the env may reuse its buffers
+                    self.pass_frames.append((torch.as_tensor(pixels).clone(), {
+                        k: torch.as_tensor(state[k]).reshape(-1).float().clone()
+                        for k in WAYPOINT_STATE}))
                 self.leg += 1
                 if self.weight is None:
                     self.planner.reset()  # the next goal: plan afresh, no warm start
@@ -391,8 +417,7 @@ class WaypointStagePolicy(LatentStagePolicy):
         from tensordict import TensorDict
 
         one = TensorDict({keys.STATE: TensorDict(
-            {k: torch.as_tensor(state[k]).reshape(1, -1)
-             for k in ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")}, [1])}, [1])
+            {k: torch.as_tensor(state[k]).reshape(1, -1) for k in WAYPOINT_STATE}, [1])}, [1])
         return bool(waypoint_labels(one, name)[0])
 
 
@@ -638,6 +663,56 @@ def privileged_inputs(cfg: DictConfig, scratch: Path) -> tuple[dict[str, Any], A
     return data, world_model, model, train, torch.cat(held)
 
 
+REFINE_SEED = 80000  # refinement round r plays seeds 80000 + 1000 r + trial: never evaluated
+
+
+def refine_waypoints(cfg: DictConfig, env: Any, policy: WaypointStagePolicy, train: Any,
+                     encode: Callable, extra: Any, rounds: int, trials: int,
+                     wrap: Callable[[Any], Any] = lambda c: c) -> list[dict[str, int]]:
+    """Algorithm 1's online refinement, for the waypoints, with the simulator as the
+    oracle (rung 2 only): each round plays ``trials`` rung-2 trials on seeds of its own;
+    the frame at every pass of a waypoint's classifier is labelled by the waypoint's
+    predicate (a confirmed pass: a positive; a false one: a negative), all mined frames
+    so far join the classifier's data (with ``extra``) and each classifier is refit
+    (``wrap``ped, e.g. by the guard). Returns per round the passes and the true ones."""
+    from tensordict import TensorDict
+
+    from avid_rl.learning.evaluate import run_policy_trial
+
+    def labelled(frames: Any) -> Any:  # pixels + the state waypoint_labels reads, float
+        return TensorDict({keys.PIXELS: frames.get(keys.PIXELS), keys.STATE: TensorDict(
+            {k: frames.get((keys.STATE, k)).reshape(len(frames), -1).float()
+             for k in WAYPOINT_STATE}, [len(frames)])}, [len(frames)])
+
+    algo = _ladder_algorithm(cfg)
+    mined: list[Any] = []
+    history = []
+    for r in range(rounds):
+        policy.pass_frames = []
+        truly = dict(policy.counts["passed_truly"])
+        for t in tqdm(range(trials), desc=f"ladder: refine the waypoints, round {r + 1}",
+                      leave=False):
+            run_policy_trial(env, policy, algo, REFINE_SEED + 1000 * r + t, trial=t)
+        passes, policy.pass_frames = policy.pass_frames, None
+        history.append({"round": r + 1, "passes": len(passes),
+                        "truly": sum(policy.counts["passed_truly"].values())
+                        - sum(truly.values())})
+        if passes:
+            n = len(passes)
+            mined.append(TensorDict({
+                keys.PIXELS: torch.stack([px for px, _ in passes]),
+                keys.STATE: TensorDict({k: torch.stack([st[k] for _, st in passes])
+                                        for k in WAYPOINT_STATE}, [n])}, [n]))
+        if not mined:
+            continue
+        data = torch.cat(mined if extra is None else [labelled(extra), *mined])
+        for name in policy.waypoints:
+            policy.waypoints[name] = wrap(waypoint_classifier(cfg, train, name, encode, data))
+    policy.counts = {"segments": 0, "passed": dict.fromkeys(policy.waypoints, 0),
+                     "passed_truly": dict.fromkeys(policy.waypoints, 0)}
+    return history
+
+
 def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
     from avid_rl.runs.components import build_planner
 
@@ -691,8 +766,23 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         policy = WaypointStagePolicy(model, clf_plan, planner, env.action_dim, classifiers,
                                      WAYPOINTS[waypoints[0]]["stage"], wp_alpha,
                                      None if weight is None else float(weight))
+        rounds = int(cfg.diagnose.get("waypoint_refine", 0) or 0)
+        refined = []
+        if rounds:
+            refined = refine_waypoints(
+                cfg, env, policy, train, model.encode, placed, rounds,
+                int(cfg.diagnose.get("waypoint_refine_trials", 10)),
+                (lambda c: Guarded(c, guard, float(guard_weight))) if guard is not None
+                else (lambda c: c))
+            for name in waypoints:  # the refined classifiers on the same held-out frames
+                c = policy.waypoints[name]
+                c = c.classifiers if isinstance(c, Guarded) else c
+                at = waypoint_labels(held_all, name)
+                held_pr[name] = precision_recall_table(c.prob, held_latents,
+                                                       torch.stack([~at, at], -1), alpha)[0]
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
-                               "placed_frames": n_placed, "counts": policy.counts}
+                               "placed_frames": n_placed, "counts": policy.counts,
+                               "refined": refined}
     tracked = ClosestToCup(policy, alpha) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
@@ -711,6 +801,10 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
             for name, pr in explain["waypoint"]["held_out_pr"].items())
         extra = (f", with {explain['waypoint']['placed_frames']} frames placed near the cup"
                  if explain["waypoint"]["placed_frames"] else "")
+        if explain["waypoint"]["refined"]:
+            extra += ", refined on the planner's passes (" + ", ".join(
+                f"round {h['round']}: {h['truly']} of {h['passes']} true"
+                for h in explain["waypoint"]["refined"]) + ")"
         text += (f"; waypoints {' -> '.join(waypoints)} before stage {policy.stage}, {how}"
                  f"{extra}, passed at C_waypoint > {policy.alpha:g}: {legs}")
     if guard is not None:
