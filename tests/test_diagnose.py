@@ -160,6 +160,7 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_frames=-5"], "waypoint_frames=-5"),
     (["diagnose.waypoint_frames=100"], "name a waypoint"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=-1"], "waypoint_refine=-1"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=11"], "waypoint_refine=11"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=1",
       "diagnose.waypoint_refine_trials=0"], "waypoint_refine_trials=0"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=2",

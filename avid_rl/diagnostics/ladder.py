@@ -120,14 +120,15 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
                              f"fingers placed near the cup to add to the waypoints' "
                              f"classifiers, an int >= 0")
         rounds = d.get("waypoint_refine", 0)
-        if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 0:
+        if not isinstance(rounds, int) or isinstance(rounds, bool) or not 0 <= rounds <= 10:
             raise ValueError(f"diagnose.waypoint_refine={rounds!r}: rounds of refining the "
-                             f"waypoints' classifiers on the planner's passes, an int >= 0")
+                             f"waypoints' classifiers on the planner's passes, an int in "
+                             f"[0, 10] (each round has 1,000 seeds of its own from 80000)")
         refine_trials = d.get("waypoint_refine_trials", 10)
         if (not isinstance(refine_trials, int) or isinstance(refine_trials, bool)
-                or refine_trials < 1):
+                or not 1 <= refine_trials <= 1000):
             raise ValueError(f"diagnose.waypoint_refine_trials={refine_trials!r}: trials per "
-                             f"refinement round, an int >= 1")
+                             f"refinement round, an int in [1, 1000]")
         if rounds and weight is not None:
             raise ValueError(f"diagnose.waypoint_refine={rounds} refines the legs' pass test; "
                              f"with diagnose.waypoint_weight={weight!r} nothing passes a "
