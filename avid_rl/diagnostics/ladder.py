@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from tqdm.auto import tqdm
 
 from avid_rl import keys
+from avid_rl.diagnostics.placed import STATE_KEYS as WAYPOINT_STATE  # what waypoint_labels reads
 from avid_rl.learning.evaluate import EvalResult, LatentStagePolicy, evaluate_policy
 from avid_rl.learning.stagewise import classifier_prob, plan_action
 
@@ -341,9 +342,6 @@ class _WithWaypoint:
         if int(stage) != self.stage:
             return own
         return torch.logaddexp(own, self.log_weight + self.waypoint.log_prob(latents, 1))
-
-
-WAYPOINT_STATE = ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")  # what waypoint_labels reads
 
 
 class WaypointStagePolicy(LatentStagePolicy):
@@ -680,24 +678,18 @@ def refine_waypoints(cfg: DictConfig, env: Any, policy: WaypointStagePolicy, tra
 
     from avid_rl.learning.evaluate import run_policy_trial
 
-    def labelled(frames: Any) -> Any:  # pixels + the state waypoint_labels reads, float
-        return TensorDict({keys.PIXELS: frames.get(keys.PIXELS), keys.STATE: TensorDict(
-            {k: frames.get((keys.STATE, k)).reshape(len(frames), -1).float()
-             for k in WAYPOINT_STATE}, [len(frames)])}, [len(frames)])
-
     algo = _ladder_algorithm(cfg)
     mined: list[Any] = []
     history = []
     for r in range(rounds):
         policy.pass_frames = []
-        truly = dict(policy.counts["passed_truly"])
+        truly_before = sum(policy.counts["passed_truly"].values())
         for t in tqdm(range(trials), desc=f"ladder: refine the waypoints, round {r + 1}",
                       leave=False):
             run_policy_trial(env, policy, algo, REFINE_SEED + 1000 * r + t, trial=t)
         passes, policy.pass_frames = policy.pass_frames, None
         history.append({"round": r + 1, "passes": len(passes),
-                        "truly": sum(policy.counts["passed_truly"].values())
-                        - sum(truly.values())})
+                        "truly": sum(policy.counts["passed_truly"].values()) - truly_before})
         if passes:
             n = len(passes)
             mined.append(TensorDict({
@@ -706,7 +698,7 @@ def refine_waypoints(cfg: DictConfig, env: Any, policy: WaypointStagePolicy, tra
                                         for k in WAYPOINT_STATE}, [n])}, [n]))
         if not mined:
             continue
-        data = torch.cat(mined if extra is None else [labelled(extra), *mined])
+        data = torch.cat(mined if extra is None else [extra, *mined])  # placed: the same keys
         for name in policy.waypoints:
             policy.waypoints[name] = wrap(waypoint_classifier(cfg, train, name, encode, data))
     policy.counts = {"segments": 0, "passed": dict.fromkeys(policy.waypoints, 0),
