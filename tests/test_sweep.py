@@ -1,7 +1,10 @@
 """The comparison sweep end to end: launch/sweep.py under submitit's local executor.
 
 Real collection (smoke preset, both tasks) through the pipeline's cached collect phase,
-every method as a separate submitit job, then Tables I and II from the run folders.
+each method as a separate job, then Tables I and II from the run folders. Every method of
+Table II runs on the simulated lab in one of the two sweeps: the submitit sweep (both
+tasks) or the Ray-against-basic one (coffee); on the toy env each has its own contract
+(test_methods.py).
 """
 
 from __future__ import annotations
@@ -13,14 +16,22 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("sweep", ROOT / "launch" / "sweep.py")
 sweep = importlib.util.module_from_spec(_spec)
 sys.modules["sweep"] = sweep
 _spec.loader.exec_module(sweep)
 
-# Every method of Tables I and II, AVID included (the pipeline runs it end to end).
-SWEEP_METHODS = ["avid", "bc", "bco", "full_video", "pixel_space", "tcn"]
+# The submitit sweep's methods (AVID runs the pipeline end to end) and the Ray sweep's:
+# together every method of Tables I and II, without twelve jobs sharing two cores.
+SWEEP_METHODS = ["avid", "bc", "pixel_space", "tcn"]
+RAY_METHODS = ["bco", "full_video"]
+
+
+def test_the_two_sweeps_cover_every_method() -> None:
+    assert sorted(SWEEP_METHODS + RAY_METHODS) == sorted(sweep.METHODS)
 
 
 def test_commands_cover_the_grid(tmp_path: Path) -> None:
@@ -40,8 +51,15 @@ def test_commands_cover_the_grid(tmp_path: Path) -> None:
         raise AssertionError("unknown method accepted")
 
 
-def test_smoke_sweep_submitit_local(tmp_path: Path) -> None:
-    env = dict(os.environ, AVID_RL_CACHE=str(tmp_path / "cache"), OMP_NUM_THREADS="1")
+@pytest.fixture(scope="module")
+def sweep_cache(tmp_path_factory) -> Path:
+    """One pipeline cache for the module's sweeps: its entries are keyed by their inputs,
+    so the Ray sweep reuses the coffee phases the submitit sweep warmed."""
+    return tmp_path_factory.mktemp("sweep_cache")
+
+
+def test_smoke_sweep_submitit_local(tmp_path: Path, sweep_cache: Path) -> None:
+    env = dict(os.environ, AVID_RL_CACHE=str(sweep_cache), OMP_NUM_THREADS="1")
     out = tmp_path / "sweep"
     proc = subprocess.run(
         [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods",
@@ -68,17 +86,17 @@ def test_smoke_sweep_submitit_local(tmp_path: Path) -> None:
 def _sweep(out: Path, launcher: str, cache: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, AVID_RL_CACHE=str(cache), OMP_NUM_THREADS="1")
     return subprocess.run(
-        [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods", "bc,bco", "--tasks",
-         "coffee", "--seeds", "0", "--preset", "smoke", "--launcher", launcher,
+        [sys.executable, str(ROOT / "launch" / "sweep.py"), "--methods", ",".join(RAY_METHODS),
+         "--tasks", "coffee", "--seeds", "0", "--preset", "smoke", "--launcher", launcher,
          "--sweep-dir", str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
         timeout=900)
 
 
-def test_two_job_sweep_on_a_local_ray_cluster_matches_the_basic_launcher(tmp_path: Path
-                                                                          ) -> None:
+def test_two_job_sweep_on_a_local_ray_cluster_matches_the_basic_launcher(
+        tmp_path: Path, sweep_cache: Path) -> None:
     """Two smoke jobs as Ray tasks on a Ray started for the test (local, no network);
     Table II and the runs aggregate exactly as the same jobs under Hydra's basic launcher."""
-    cache = tmp_path / "cache"
+    cache = sweep_cache
     ray_run = _sweep(tmp_path / "ray", "ray", cache)
     assert ray_run.returncode == 0, ray_run.stdout[-3000:] + ray_run.stderr[-3000:]
     assert "2 jobs as Ray tasks" in ray_run.stdout
@@ -93,6 +111,6 @@ def test_two_job_sweep_on_a_local_ray_cluster_matches_the_basic_launcher(tmp_pat
     assert table(tmp_path / "ray", "table2.csv") == table(tmp_path / "basic", "table2.csv")
     drop = ("folder", "wall_time_s", "run_dir", "path")
     ray_runs = table(tmp_path / "ray", "runs.csv", drop)
-    assert sorted(r["method"] for r in ray_runs) == ["bc", "bco"]
+    assert sorted(r["method"] for r in ray_runs) == RAY_METHODS
     assert {r["status"] for r in ray_runs} == {"ok"}
     assert ray_runs == table(tmp_path / "basic", "runs.csv", drop)
