@@ -18,8 +18,9 @@ one of six action scripts runs and the stage-1 predicate ("cup picked up": held,
 
 Cells: ``#`` picked up, ``X`` the cup toppled (unrecoverable), ``t`` tilted past 15 degrees,
 ``.`` neither. ``--finger-open`` / ``--finger-width`` probe another gripper (the tasks'
-``finger_open`` / ``finger_width``). It reads and sets the simulator's state (a property of
-the lab, not of AVID). Run:
+``finger_open`` / ``finger_width``), ``--table-friction`` a smoother table (the tasks'
+``table_friction``). It reads and sets the simulator's state (a property of the lab, not
+of AVID). Run:
 
     MUJOCO_GL=egl PYTHONPATH=. .venv/bin/python benchmarks/bench_grasp_tolerance.py
     ... --scripts descend_close_lift --offsets -0.05 -0.04 -0.03 -0.02 0 0.02 0.03 0.04 0.05 \
@@ -96,11 +97,14 @@ def main() -> None:
                         help="the open fingers' inner faces from the centre line (m)")
     parser.add_argument("--finger-width", type=float, default=FINGER_WIDTH,
                         help="each pad's width across the grip (m)")
+    parser.add_argument("--table-friction", type=float, default=None,
+                        help="the table's sliding friction (the task's table_friction; "
+                             "unset: the cup's 1.2 sets the cup on the table)")
     args = parser.parse_args()
     print("command:", " ".join([".venv/bin/python", *sys.argv]))
     print(f"cup radius {CUP_RADIUS * 100:.1f} cm, finger opening {args.finger_open * 100:.1f} "
           f"cm, pad width {args.finger_width * 100:.1f} cm, grasp height "
-          f"{CUP_GRASP_HEIGHT * 100:.1f} cm")
+          f"{CUP_GRASP_HEIGHT * 100:.1f} cm, table friction {args.table_friction or 'unset'}")
     # The gripper_around_cup setting puts the open fingers around the standing cup; here at
     # exactly the requested offset instead of a random one.
     offset = [0.0, 0.0, 0.0]
@@ -109,7 +113,8 @@ def main() -> None:
                                   CUP_GRASP_HEIGHT + offset[2]]))
     env = AvidEnv("coffee", "robot", setting="gripper_around_cup", seed=0,
                   task_kwargs={"finger_open": args.finger_open,
-                               "finger_width": args.finger_width})
+                               "finger_width": args.finger_width,
+                               "table_friction": args.table_friction})
     t0 = time.monotonic()
     cols = " ".join(f"{o * 100:+5.1f}" for o in args.offsets)
     for script in args.scripts:

@@ -181,6 +181,30 @@ def test_finger_open_widens_the_open_grip_and_still_grasps(width):
     assert env.task.stage >= 1 and env.task.embodiment.holding_cup(env.physics)
 
 
+@pytest.mark.parametrize("table_friction,toppled", [(None, True), (0.4, False)])
+def test_a_smoother_table_slides_the_pushed_cup_instead_of_toppling_it(
+        monkeypatch, table_friction, toppled):
+    """The open fingers pushed along x at full speed into the standing cup, 4 cm over the
+    grasp height: on the lab's table (the cup's friction, 1.2) the cup topples; with
+    ``table_friction=0.4`` it slides along, upright."""
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT
+    from avid_rl.sim.tasks import UPRIGHT_COS, coffee
+
+    monkeypatch.setattr(coffee.CoffeeTask, "_around_cup_start", staticmethod(
+        lambda xy, _rs: np.array([xy[0] - 0.12, xy[1], CUP_GRASP_HEIGHT + 0.04])))
+    env = make_composer_env("coffee", "robot", setting="gripper_around_cup", random_state=0,
+                            table_friction=table_friction)
+    env.reset()
+    table = env.physics.named.model
+    assert table.geom_priority["table"] == (0 if table_friction is None else 1)
+    x0 = env.task.cup.bottom_pos(env.physics)[0]
+    for _ in range(6):
+        env.step(np.array([1.0, 0.0, 0.0, -1.0], np.float32))
+    assert (env.task.cup.axis_up(env.physics) < UPRIGHT_COS) == toppled
+    if not toppled:
+        assert env.task.cup.bottom_pos(env.physics)[0] > x0 + 0.03  # pushed along
+
+
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_settings_reset_cleanly(task):
     env = env_for(task, "robot")
@@ -264,6 +288,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"lift_height": 0.0}, "lift_height"),
     ({"finger_open": 0.2}, "finger_open must be in"),
     ({"finger_width": 0.1}, "finger_width must be in"),
+    ({"table_friction": 0.0}, "table_friction must be in"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

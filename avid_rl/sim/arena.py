@@ -125,7 +125,8 @@ class LabArena(composer.Arena):
     """Floor, table, two lights and the ``front`` camera placed by ``framing``."""
 
     def _build(self, name: str = "lab", shadows: bool = False,
-               framing: CameraFraming = COFFEE_CAMERA) -> None:
+               framing: CameraFraming = COFFEE_CAMERA,
+               table_friction: float | None = None) -> None:
         super()._build(name=name)
         root = self._mjcf_root
         root.compiler.angle = "radian"
@@ -143,9 +144,16 @@ class LabArena(composer.Arena):
                            pos=[0, 0, -0.75], rgba=[0.32, 0.34, 0.38, 1], contype=0,
                            conaffinity=0)
         hx, hy = TABLE_HALF
+        # MuJoCo takes the larger of two geoms' frictions, so the cup's 1.2 sets the cup on
+        # the table; ``table_friction`` (a probe of a smoother table) gives the table the
+        # higher priority, so its own value sets every contact with it (the grip's pads
+        # against the cup keep theirs)
+        smooth = ({} if table_friction is None
+                  else {"friction": [float(table_friction), 0.005, 0.0001], "priority": 1})
         root.worldbody.add("geom", name="table", type="box", size=[hx, hy, 0.025],
                            pos=[0, TABLE_CENTRE_Y, -0.025], rgba=[0.78, 0.76, 0.7, 1],
-                           friction=[1.0, 0.005, 0.0001], contype=1, conaffinity=1)
+                           **{"friction": [1.0, 0.005, 0.0001], **smooth},
+                           contype=1, conaffinity=1)
         for i, (sx, sy) in enumerate([(-1, -1), (-1, 1), (1, -1), (1, 1)]):
             root.worldbody.add("geom", name=f"leg{i}", type="box", size=[0.03, 0.03, 0.36],
                                pos=[sx * (hx - 0.05), TABLE_CENTRE_Y + sy * (hy - 0.05), -0.41],

@@ -56,8 +56,14 @@ class AvidTask(composer.Task):
                  max_speed: float = 0.6, skin_range=(0.0, 1.0),
                  camera_pitch: float | None = None, camera_fovy: float | None = None,
                  camera_target=None, lift_height: float = LIFT_HEIGHT,
-                 finger_open: float = FINGER_OPEN, finger_width: float = FINGER_WIDTH) -> None:
+                 finger_open: float = FINGER_OPEN, finger_width: float = FINGER_WIDTH,
+                 table_friction: float | None = None) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
+        if table_friction is not None and not (np.isfinite(table_friction)
+                                               and 0.05 <= table_friction <= 2.0):
+            raise ValueError(f"table_friction must be in [0.05, 2] (the sliding friction of "
+                             f"everything on the table; unset, the cup's 1.2), got "
+                             f"{table_friction!r}")
         if not (np.isfinite(lift_height) and 0.0 < lift_height <= 0.2):
             raise ValueError(f"lift_height must be in (0, 0.2] m (how far above where it rests "
                              f"the held cup's bottom must be for \"picked up\"), got "
@@ -101,7 +107,7 @@ class AvidTask(composer.Task):
             framing = aimed(framing, camera_target)
         if camera_fovy is not None:
             framing = zoomed(framing, camera_fovy)
-        self._arena = LabArena(shadows=shadows, framing=framing)
+        self._arena = LabArena(shadows=shadows, framing=framing, table_friction=table_friction)
         self._arena.mjcf_model.option.timestep = physics_timestep
         cls = RobotEmbodiment if embodiment == "robot" else HumanEmbodiment
         # the robot's open fingers (m from the centre line) and its pads' width across the
