@@ -512,3 +512,46 @@ def test_closest_to_cup_records_the_cup_at_c1s_first_pass_of_alpha():
     assert tracked.first_stops == ["held", "done", "free", None, None]
     assert ("C_1 first passes α in 3 of 5 trials: stage 1 done 1, the cup in the pads but "
             "not yet lifted 1, not held 1") in tracked.summary()
+
+
+def test_knock_causes_read_what_the_fingers_did_as_the_cup_began_to_fall():
+    from avid_rl.diagnostics.ladder import ClosestToCup, knock_text
+    from avid_rl.sim.props import CUP_GRASP_HEIGHT
+
+    class Still:
+        def reset(self) -> None:
+            pass
+
+        def reseed(self, seed: int) -> None:
+            pass
+
+        def act(self, pixels, state, stage):
+            return None
+
+    g = CUP_GRASP_HEIGHT
+    tilted = 0.8  # past 15 deg
+    trials = {
+        # came down 3 cm onto the cup's rim, 2.5 cm off its axis: the cup tilts
+        "down": [([0.025, 0, g + 0.06], 1.0, 0), ([0.025, 0, g + 0.03], 1.0, 0),
+                 ([0.025, 0, g + 0.02], tilted, 0)],
+        # held, then the cup tilts out of the pads
+        "dropped": [([0, 0, g], 1.0, 1), ([0, 0, g + 0.02], 1.0, 1), ([0, 0, g + 0.03], tilted, 0)],
+        # swept along x into the cup's side
+        "sideways": [([-0.08, 0, g], 1.0, 0), ([-0.04, 0, g], 1.0, 0), ([-0.01, 0, g], tilted, 0)],
+        "not knocked": [([0, 0, g + 0.1], 1.0, 0)],
+    }
+    tracked = ClosestToCup(Still())
+    for i, steps in enumerate(trials.values()):
+        tracked.reseed(i)
+        for ee, up, held in steps:
+            tracked.act(None, _cup_state(ee, upright=up, grasped=held), 1)
+    causes = tracked.knock_causes([True, True, True, False])
+    assert [c and c["cause"] for c in causes] == ["down", "dropped", "sideways", None]
+    assert causes[0]["tcp_over_grasp_m"] == pytest.approx(0.03)
+    assert causes[0]["tcp_from_axis_m"] == pytest.approx(0.025)
+    assert causes[2]["tcp_from_axis_xy_m"] == pytest.approx([-0.04, 0.0])
+    text = knock_text(causes)
+    assert text.startswith("knocked over in 3 of 4 trials") and "down 1 (tcp +3.0 cm" in text
+    assert ("sideways 1 (tcp +0.0 cm over the grasp point, 4.0 cm from the axis: |x| 4.0, "
+            "|y| 0.0)") in text
+    assert knock_text([None, None]) == "no cup knocked over"

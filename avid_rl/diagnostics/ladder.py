@@ -430,13 +430,17 @@ class ClosestToCup:
     approach carries the fingers when the stage is not done. With ``alpha`` it also records
     the cup at the first frame of each trial where C_1 passes alpha (``first_stops``: None
     if it never does, else "done" / "held" (in the pads, stage 1 not yet done) / "free"):
-    whether the stop test ends grasps before the lift counts."""
+    whether the stop test ends grasps before the lift counts. ``knock_causes`` reads each
+    trial's recorded states (``history``) for what the fingers did as a knocked-over cup
+    began to fall."""
 
     def __init__(self, policy: Any, alpha: float | None = None) -> None:
         self.policy = policy
         self.alpha = alpha
         self.closest: list[float] = []
         self.first_stops: list[str | None] = []
+        # per trial, per step before an action: (tcp xyz, cup bottom xyz, cup axis z, held)
+        self.history: list[list[tuple[np.ndarray, np.ndarray, float, bool]]] = []
 
     def reset(self) -> None:
         self.policy.reset()
@@ -445,6 +449,7 @@ class ClosestToCup:
         self.policy.reseed(seed)  # a trial starts
         self.closest.append(float("inf"))
         self.first_stops.append(None)
+        self.history.append([])
 
     def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
         p = self.policy.prob(pixels, state, stage)
@@ -459,12 +464,51 @@ class ClosestToCup:
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
         from avid_rl.sim.props import CUP_GRASP_HEIGHT
 
+        tcp = torch.as_tensor(state["ee_pos"]).reshape(-1)[:3]
+        cup = torch.as_tensor(state["cup_pos"]).reshape(-1)[:3]
         if stage == 1 and self.closest:
-            grasp = torch.as_tensor(state["cup_pos"]).reshape(-1)[:3] + torch.tensor(
-                [0.0, 0.0, CUP_GRASP_HEIGHT])
-            tcp = torch.as_tensor(state["ee_pos"]).reshape(-1)[:3]
+            grasp = cup + torch.tensor([0.0, 0.0, CUP_GRASP_HEIGHT])
             self.closest[-1] = min(self.closest[-1], float((tcp - grasp).norm()))
+        if self.history:
+            self.history[-1].append((
+                tcp.double().numpy().copy(), cup.double().numpy().copy(),
+                float(torch.as_tensor(state["cup_upright"]).reshape(-1)[0]),
+                bool(torch.as_tensor(state["cup_grasped"]).reshape(-1)[0] > 0.5)))
         return self.policy.act(pixels, state, stage)
+
+    def knock_causes(self, knocked: list[bool]) -> list[dict[str, Any] | None]:
+        """Per trial (``knocked``: the trial ended with the cup unrecoverable), what the
+        fingers did in the step in which the cup's tilt passed 15 deg (None if not knocked):
+        "dropped" if the cup was in the pads in the 3 steps before, else the tcp's move in
+        that step (the one before it if the trial ended there), "down" / "up" (mostly
+        vertical, over 0.5 cm) or "sideways"; with the tcp's height over the cup's grasp
+        point and its offset from the cup's axis along the fingers' travel (x) and across
+        the pads (y) as the step began."""
+        from avid_rl.sim.props import CUP_GRASP_HEIGHT
+        from avid_rl.sim.tasks import UPRIGHT_COS
+
+        causes: list[dict[str, Any] | None] = []
+        for hist, hit in zip(self.history, knocked, strict=True):
+            if not hit or not hist:
+                causes.append(None)
+                continue
+            tilted = [i for i, h in enumerate(hist) if h[2] < UPRIGHT_COS]
+            j = max(0, (tilted[0] if tilted else len(hist)) - 1)  # the last upright state
+            tcp, cup = hist[j][0], hist[j][1]
+            after = hist[j + 1][0] if j + 1 < len(hist) else None
+            move = (after - tcp if after is not None
+                    else tcp - hist[j - 1][0] if j > 0 else np.zeros(3))
+            if any(h[3] for h in hist[max(0, j - 3):j + 1]):
+                cause = "dropped"
+            elif abs(move[2]) > 0.005 and abs(move[2]) >= np.hypot(move[0], move[1]):
+                cause = "down" if move[2] < 0 else "up"
+            else:
+                cause = "sideways"
+            causes.append({"cause": cause, "step": j,
+                           "tcp_over_grasp_m": float(tcp[2] - cup[2] - CUP_GRASP_HEIGHT),
+                           "tcp_from_axis_m": float(np.hypot(*(tcp[:2] - cup[:2]))),
+                           "tcp_from_axis_xy_m": [float(v) for v in tcp[:2] - cup[:2]]})
+        return causes
 
     def summary(self) -> str:
         if not self.closest:
@@ -479,6 +523,24 @@ class ClosestToCup:
                      f"trials: stage 1 done {n['done']}, the cup in the pads but not yet "
                      f"lifted {n['held']}, not held {n['free']}")
         return text
+
+
+def knock_text(knocks: list[dict[str, Any] | None]) -> str:
+    """The knocked-over trials by what the fingers did as the cup began to fall."""
+    hits = [k for k in knocks if k is not None]
+    if not hits:
+        return "no cup knocked over"
+    parts = []
+    for cause in ("dropped", "down", "sideways", "up"):
+        group = [k for k in hits if k["cause"] == cause]
+        if group:
+            over = np.median([k["tcp_over_grasp_m"] for k in group]) * 100
+            axis = np.median([k["tcp_from_axis_m"] for k in group]) * 100
+            ax, ay = np.median(np.abs([k["tcp_from_axis_xy_m"] for k in group]), axis=0) * 100
+            parts.append(f"{cause} {len(group)} (tcp {over:+.1f} cm over the grasp point, "
+                         f"{axis:.1f} cm from the axis: |x| {ax:.1f}, |y| {ay:.1f})")
+    return (f"knocked over in {len(hits)} of {len(knocks)} trials, as the cup began to "
+            f"fall: {', '.join(parts)}")
 
 
 def _robot_frames(data: dict[str, Any]) -> list[Any]:
@@ -808,9 +870,11 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                  f"held out, C_up < 0.5 on {caught} of {g['fallen_frames']} fallen frames "
                  f"and {alarms} of the others)")
     if tracked is not None:
-        text += f"; {tracked.summary()}"
+        knocks = tracked.knock_causes([t.unrecoverable for t in result.trials])
+        text += f"; {tracked.summary()}; {knock_text(knocks)}"
         explain["closest_to_cup_m"] = tracked.closest
         explain["first_stops"] = tracked.first_stops
+        explain["knocks"] = knocks
     return result, {"world_model": wm_err, "held_out_pr": pr, **explain, "text": text}
 
 
