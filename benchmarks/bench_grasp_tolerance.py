@@ -14,7 +14,8 @@ one of six action scripts runs and the stage-1 predicate ("cup picked up": held,
   rung 2 fails in, with the offset the latent misreads (about 2 cm per axis);
 - ``push_full`` / ``push_half``: start 12 cm to the cup's -x side (plus the grid's dx), the
   open fingers at the grasp height + ``--dz``, and move +x at full / half speed for 6
-  steps: does a sideways push knock the cup over, or slide it?
+  steps: does a sideways push knock the cup over, or slide it? ``push_y_full``: the same
+  from 12 cm to the -y side along +y, across the pads.
 
 Cells: ``#`` picked up, ``X`` the cup toppled (unrecoverable), ``t`` tilted past 15 degrees,
 ``.`` neither. ``--finger-open`` / ``--finger-width`` probe another gripper (the tasks'
@@ -53,12 +54,15 @@ SCRIPTS = {
     # open fingers pushed along x through the cup's place: 18 cm at full speed, 9 at half
     "push_full": [(1, 0, 0, -1)] * 6,
     "push_half": [(0.5, 0, 0, -1)] * 6,
+    # the same across the pads: the fingers' sides sweep along y through the cup's place
+    "push_y_full": [(0, 1, 0, -1)] * 6,
 }
 # where a script starts, above the grasp height (m); the others start at each --dz
 START_DZ = {"descend_close_lift": CUP_HEIGHT + PAD_BELOW_TCP + 0.02 - CUP_GRASP_HEIGHT}
 # where a script starts along x, added to the grid's dx (m): the pushes start with the
 # leading finger 7 cm from the cup's axis, clear of it
 START_DX = {"push_full": -0.12, "push_half": -0.12}
+START_DY = {"push_y_full": -0.12}
 
 
 def grid(env: AvidEnv, offset: list[float], script: str, offsets: list[float],
@@ -69,7 +73,7 @@ def grid(env: AvidEnv, offset: list[float], script: str, offsets: list[float],
     out = np.full((len(offsets), len(offsets)), ".", dtype="<U1")
     for i, dy in enumerate(offsets):
         for j, dx in enumerate(offsets):
-            offset[:] = [START_DX.get(script, 0.0) + dx, dy, dz]
+            offset[:] = [START_DX.get(script, 0.0) + dx, START_DY.get(script, 0.0) + dy, dz]
             td = env.reset()
             picked = False
             for action in SCRIPTS[script]:
