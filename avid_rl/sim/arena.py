@@ -148,12 +148,12 @@ class LabArena(composer.Arena):
         # the table; ``table_friction`` (a probe of a smoother table) gives the table the
         # higher priority, so its own value sets every contact with it (the grip's pads
         # against the cup keep theirs)
-        smooth = ({} if table_friction is None
-                  else {"friction": [float(table_friction), 0.005, 0.0001], "priority": 1})
+        sliding, priority = ((1.0, {}) if table_friction is None
+                             else (float(table_friction), {"priority": 1}))
         root.worldbody.add("geom", name="table", type="box", size=[hx, hy, 0.025],
                            pos=[0, TABLE_CENTRE_Y, -0.025], rgba=[0.78, 0.76, 0.7, 1],
-                           **{"friction": [1.0, 0.005, 0.0001], **smooth},
-                           contype=1, conaffinity=1)
+                           friction=[sliding, 0.005, 0.0001], contype=1, conaffinity=1,
+                           **priority)
         for i, (sx, sy) in enumerate([(-1, -1), (-1, 1), (1, -1), (1, 1)]):
             root.worldbody.add("geom", name=f"leg{i}", type="box", size=[0.03, 0.03, 0.36],
                                pos=[sx * (hx - 0.05), TABLE_CENTRE_Y + sy * (hy - 0.05), -0.41],
