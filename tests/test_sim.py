@@ -289,6 +289,8 @@ def test_paired_render_puts_gripper_at_hand():
     ({"finger_open": 0.2}, "finger_open must be in"),
     ({"finger_width": 0.1}, "finger_width must be in"),
     ({"table_friction": 0.0}, "table_friction must be in"),
+    ({"table_friction": "abc"}, "table_friction must be a number, got 'abc'"),
+    ({"finger_width": "wide"}, "finger_width must be a number"),
     ({"control_timestep": 0.052}, "multiple of physics_timestep"),
     ({"embodiment": "human", "skin_range": (0.8, 0.2)}, "skin_range"),
 ])

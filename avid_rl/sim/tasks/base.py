@@ -40,6 +40,17 @@ def _check_choice(kind: str, value: str, valid) -> None:
         raise ValueError(f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}")
 
 
+def _number(name: str, value):
+    """``value`` as a float, or a ValueError that names the setting (an override such as
+    ``+task.sim.finger_width=abc`` would otherwise fail inside numpy, unnamed)."""
+    if value is None:
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+
+
 class AvidTask(composer.Task):
     """Shared machinery: arena, embodiment, camera, action, stages, settling."""
 
@@ -59,6 +70,10 @@ class AvidTask(composer.Task):
                  finger_open: float = FINGER_OPEN, finger_width: float = FINGER_WIDTH,
                  table_friction: float | None = None) -> None:
         _check_choice("embodiment", embodiment, EMBODIMENTS)
+        lift_height, finger_open, finger_width, table_friction = (
+            _number(name, value) for name, value in (
+                ("lift_height", lift_height), ("finger_open", finger_open),
+                ("finger_width", finger_width), ("table_friction", table_friction)))
         if table_friction is not None and not (np.isfinite(table_friction)
                                                and 0.05 <= table_friction <= 2.0):
             raise ValueError(f"table_friction must be in [0.05, 2] (the sliding friction of "
