@@ -23,12 +23,19 @@ def test_avid_gets_the_stages_done_more_often_than_the_random_planner(
         tmp_path: Path, render: str, world_model_steps: int) -> None:
     kw = {"seed": 0, "render": render, "world_model_steps": world_model_steps}
     avid = run_point_lab(tmp_path / "avid", planner="cem", **kw)
-    floor = run_point_lab(tmp_path / "random", planner="random", **kw)
+    # the floor resumes AVID's finished world model: the runs differ only in the planner
+    floor = run_point_lab(tmp_path / "random", planner="random",
+                          world_model_from=tmp_path / "avid", **kw)
     for stage in (1, 2):  # the 95 % intervals do not overlap
         assert avid.interval(stage)[0] > floor.interval(stage)[1], (stage, avid, floor)
     assert avid.key_presses[0] >= 1  # it learned with feedback: a confirmed goal at least
     with pytest.raises(ValueError, match="planner"):
         run_point_lab(tmp_path / "x", planner="tcn")
+    with pytest.raises(ValueError, match="no world-model checkpoint"):
+        run_point_lab(tmp_path / "x", world_model_from=tmp_path / "nowhere")
+    with pytest.raises(ValueError, match=f"trained {world_model_steps} steps, not"):
+        run_point_lab(tmp_path / "x", render=render, world_model_steps=world_model_steps + 1,
+                      world_model_from=tmp_path / "avid")
 
 
 def test_point_world_dot_render_shows_where_the_point_is() -> None:

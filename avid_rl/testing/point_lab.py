@@ -13,6 +13,7 @@ position, it must not. ``tests/test_learning.py`` asserts that it does not.
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from tensordict import TensorDict
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
+from avid_rl.files import CHECKPOINT
 from avid_rl.learning.evaluate import evaluate, wilson_interval
 from avid_rl.learning.oracles import SimOracle
 from avid_rl.learning.stagewise import StageWiseTrainer, algorithm_config
@@ -83,19 +85,34 @@ class PointLabResult:
 def run_point_lab(out_dir: str | Path, planner: str = "cem", seed: int = 0, trials: int = 20,
                   head: str = "mlp", render: str = "colour",
                   world_model_steps: int = 400, dot: int = 4,
-                  foreground_weight: float = 0.0) -> PointLabResult:
+                  foreground_weight: float = 0.0,
+                  world_model_from: str | Path | None = None) -> PointLabResult:
     """Train the world model and C_0..C_2, run Algorithm 1, evaluate ``trials`` trials on
-    seeds 1000+ (about 10 s on 2 cores); ``planner="random"`` swaps only the planner."""
+    seeds 1000+ (about 10 s on 2 cores); ``planner="random"`` swaps only the planner.
+
+    ``world_model_from``: the folder of an earlier run with the same data and world-model
+    settings. Its finished checkpoint is resumed, with its RNG state, instead of training
+    the same model again, so the two runs differ only after the model."""
     if planner not in ("cem", "random"):
         raise ValueError(f"planner must be 'cem' or 'random', got {planner!r}")
     out = Path(out_dir)
+    if world_model_from is not None:
+        ckpt = Path(world_model_from) / "world_model" / CHECKPOINT
+        if not ckpt.is_file():
+            raise ValueError(f"world_model_from: no world-model checkpoint at {str(ckpt)!r}")
+        step = int(torch.load(ckpt, map_location="cpu", weights_only=True)["step"])
+        if step != world_model_steps:
+            raise ValueError(f"world_model_from: {str(ckpt)!r} holds a model trained "
+                             f"{step} steps, not world_model_steps={world_model_steps}")
+        (out / "world_model").mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ckpt, out / "world_model" / CHECKPOINT)
     torch.manual_seed(seed)
     data = point_lab_dataset(seed=seed, render=render, dot=dot)
     world_model = WorldModel(latent_dim=4, action_dim=4, image_size=IMAGE_SIZE, channels=8,
                              dynamics_hidden=[64, 64])
     train_cfg = {"steps": world_model_steps, "batch_size": 16, "seq_len": 8, "pictures": False,
-                 "seed": seed, "resume": False, "log_every": 50, "checkpoint_every": 1000,
-                 "foreground_weight": foreground_weight}
+                 "seed": seed, "resume": world_model_from is not None, "log_every": 50,
+                 "checkpoint_every": 1000, "foreground_weight": foreground_weight}
     train_world_model(world_model, data, train_cfg, out / "world_model")
     model = LatentModel(world_model, train_cfg, out / "train")
     classifiers = StageClassifiers(num_stages=2, latent_dim=4, head=head, hidden=[16],
