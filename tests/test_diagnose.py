@@ -448,26 +448,30 @@ def test_rung_two_with_the_guard_reports_how_it_reads_a_fallen_cup(tmp_path):
     assert (guard["fallen_caught"] is None) == (guard["fallen_frames"] == 0)
 
 
+class _StillPolicy:
+    """A rung-2 policy that never moves and scores every frame 0 (ClosestToCup's tests)."""
+
+    def reset(self) -> None:
+        pass
+
+    def reseed(self, seed: int) -> None:
+        pass
+
+    def prob(self, pixels, state, stage):
+        return 0.0
+
+    def act(self, pixels, state, stage):
+        import torch
+
+        return torch.zeros(4)
+
+
 def test_closest_to_cup_records_each_trials_nearest_approach_during_stage_one():
-    import torch
 
     from avid_rl.diagnostics.ladder import ClosestToCup
     from avid_rl.sim.props import CUP_GRASP_HEIGHT
 
-    class Still:
-        def reset(self) -> None:
-            pass
-
-        def reseed(self, seed: int) -> None:
-            pass
-
-        def prob(self, pixels, state, stage):
-            return 0.0
-
-        def act(self, pixels, state, stage):
-            return torch.zeros(4)
-
-    tracked = ClosestToCup(Still())
+    tracked = ClosestToCup(_StillPolicy())
     g = CUP_GRASP_HEIGHT
     for trial in ([(0.3, 1), (0.1, 1), (0.0, 2)], [(0.05, 1)]):
         tracked.reseed(0)
@@ -518,16 +522,6 @@ def test_knock_causes_read_what_the_fingers_did_as_the_cup_began_to_fall():
     from avid_rl.diagnostics.ladder import ClosestToCup, knock_text
     from avid_rl.sim.props import CUP_GRASP_HEIGHT
 
-    class Still:
-        def reset(self) -> None:
-            pass
-
-        def reseed(self, seed: int) -> None:
-            pass
-
-        def act(self, pixels, state, stage):
-            return None
-
     g = CUP_GRASP_HEIGHT
     tilted = 0.8  # past 15 deg
     trials = {
@@ -540,7 +534,7 @@ def test_knock_causes_read_what_the_fingers_did_as_the_cup_began_to_fall():
         "sideways": [([-0.08, 0, g], 1.0, 0), ([-0.04, 0, g], 1.0, 0), ([-0.01, 0, g], tilted, 0)],
         "not knocked": [([0, 0, g + 0.1], 1.0, 0)],
     }
-    tracked = ClosestToCup(Still())
+    tracked = ClosestToCup(_StillPolicy())
     for i, steps in enumerate(trials.values()):
         tracked.reseed(i)
         for ee, up, held in steps:
