@@ -148,6 +148,10 @@ diagnose:
   waypoint_weight: null
   # the waypoint's C above which it counts as passed (null: algorithm.alpha)
   waypoint_alpha: null
+  # the waypoint's window: the tcp's largest distance (m) from the cup's axis; null: 0.02,
+  # the lab's fingers' clearance (a wider gripper, task.sim.finger_open / finger_width,
+  # forgives a wider descent)
+  waypoint_radius: null
   # frames with the open fingers placed by IK near the standing cup (half inside a
   # waypoint's window) added to the waypoints' classifiers: 0 = the robot data's alone
   waypoint_frames: 0

@@ -166,6 +166,9 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_refine=2",
       "diagnose.waypoint_weight=0.5"], "drop one of them"),
     (["diagnose.waypoint_refine=2"], "name a waypoint"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_radius=0.2"], "waypoint_radius=0.2"),
+    (["diagnose.waypoint=at_cup", "diagnose.waypoint_radius=wide"], "waypoint_radius='wide'"),
+    (["diagnose.waypoint_radius=0.04"], "name a waypoint"),
     (["diagnose.guard=0"], "diagnose.guard=0"),
     (["diagnose.guard=yes"], "diagnose.guard='yes'"),
     (["diagnose.rungs=[sim_planning]", "diagnose.guard=1.0"], "add privileged_reward"),
@@ -202,6 +205,19 @@ def test_waypoint_labels_hold_for_open_fingers_around_the_standing_cup_only():
     assert waypoint_labels(frames, "above_cup").tolist() == [False, False, False, True, False]
     with pytest.raises(ValueError, match="unknown waypoint"):
         waypoint_labels(frames, "teleport")
+    # a wider window (diagnose.waypoint_radius, for a gripper that clears the cup by more)
+    # takes in the tcp 5 cm off the axis, and nothing that is not at the standing cup
+    assert waypoint_labels(frames, "at_cup", 0.055).tolist() == [True, False, True, False,
+                                                                 False]
+
+
+def test_waypoint_radius_is_the_labs_clearance_unless_set(tmp_path):
+    from avid_rl.diagnostics.ladder import waypoint_radius
+    from avid_rl.sim.tasks.reach import AT_CUP_RADIUS
+
+    assert waypoint_radius(ladder_cfg(tmp_path, "diagnose.waypoint=at_cup")) == AT_CUP_RADIUS
+    wide = ladder_cfg(tmp_path, "diagnose.waypoint=at_cup", "diagnose.waypoint_radius=0.04")
+    assert waypoint_radius(wide) == 0.04
 
 
 def test_placed_frames_put_half_the_open_fingers_in_a_waypoints_window(tmp_path):

@@ -157,7 +157,7 @@ def test_lift_height_asks_for_a_higher_lift():
     assert onsets[0.08] > onsets[0.04] and heights[0.08] > heights[0.04] + 0.02
 
 
-@pytest.mark.parametrize("width", [None, 0.05])
+@pytest.mark.parametrize("width", [None, 0.05, 0.1])
 def test_finger_open_widens_the_open_grip_and_still_grasps(width):
     """``finger_open`` moves the open fingers' inner faces that far from the centre line
     (the clearance around the cup), ``finger_width`` makes each pad that wide across the
@@ -287,7 +287,7 @@ def test_paired_render_puts_gripper_at_hand():
     ({"cup_spread": 1.5}, "cup_spread"),
     ({"lift_height": 0.0}, "lift_height"),
     ({"finger_open": 0.2}, "finger_open must be in"),
-    ({"finger_width": 0.1}, "finger_width must be in"),
+    ({"finger_width": 0.12}, "finger_width must be in"),
     ({"table_friction": 0.0}, "table_friction must be in"),
     ({"table_friction": "abc"}, "table_friction must be a number, got 'abc'"),
     ({"finger_width": "wide"}, "finger_width must be a number"),

@@ -115,6 +115,7 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
         if wp_alpha is not None and not 0.0 < float(wp_alpha) < 1.0:
             raise ValueError(f"diagnose.waypoint_alpha={wp_alpha!r}: the waypoint's C that "
                              f"counts as passed, in (0, 1), or null for algorithm.alpha")
+        waypoint_radius(cfg)  # a bad window fails here, before anything is written
         frames = d.get("waypoint_frames", 0)
         if not isinstance(frames, int) or isinstance(frames, bool) or frames < 0:
             raise ValueError(f"diagnose.waypoint_frames={frames!r}: how many frames with the "
@@ -137,6 +138,9 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
         if "privileged_reward" not in rungs:
             raise ValueError(f"diagnose.waypoint={shown!r} changes rung 2's planning only; "
                              f"add privileged_reward to diagnose.rungs or drop it")
+    elif d.get("waypoint_radius") is not None:
+        raise ValueError("diagnose.waypoint_radius sizes a waypoint's window; name a waypoint "
+                         "(diagnose.waypoint=at_cup) or drop it")
     elif int(d.get("waypoint_frames", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_frames sharpens the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
@@ -243,14 +247,37 @@ def waypoint_height(waypoint: str) -> tuple[float, float]:
     return {"at_cup": AT_CUP_HEIGHT, "above_cup": ABOVE_CUP_HEIGHT}[waypoint]
 
 
-def waypoint_labels(frames: Any, waypoint: str) -> torch.Tensor:
-    """bool ``[N]``: the frames where ``waypoint`` holds, from their simulator state."""
-    from avid_rl.sim.tasks.reach import fingers_at_cup
+WAYPOINT_RADIUS_RANGE = (0.005, 0.06)  # m: the windows diagnose.waypoint_radius may ask for
+
+
+def waypoint_radius(cfg: DictConfig) -> float:
+    """How far (m, xy) from the cup's axis the tcp may be inside a waypoint's window:
+    ``diagnose.waypoint_radius``, or reach's AT_CUP_RADIUS (2 cm, the lab's fingers'
+    clearance) when null. A gripper that clears the cup by more (``task.sim.finger_open``,
+    ``finger_width``) can be given a window as wide as the descent it forgives."""
+    from avid_rl.sim.tasks.reach import AT_CUP_RADIUS
+
+    value = cfg.diagnose.get("waypoint_radius")
+    if value is None:
+        return AT_CUP_RADIUS
+    lo, hi = WAYPOINT_RADIUS_RANGE
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+        raise ValueError(f"diagnose.waypoint_radius={value!r}: the tcp's largest distance "
+                         f"(m) from the cup's axis inside a waypoint's window, a number in "
+                         f"[{lo}, {hi}], or null for {AT_CUP_RADIUS}")
+    return float(value)
+
+
+def waypoint_labels(frames: Any, waypoint: str, radius: float | None = None) -> torch.Tensor:
+    """bool ``[N]``: the frames where ``waypoint`` holds, from their simulator state (the
+    tcp within ``radius`` of the cup's axis; None: AT_CUP_RADIUS)."""
+    from avid_rl.sim.tasks.reach import AT_CUP_RADIUS, fingers_at_cup
 
     height = waypoint_height(waypoint)
     st = frames.get(keys.STATE)
     at = fingers_at_cup(st.get("ee_pos").numpy(), st.get("cup_pos").numpy(),
-                        st.get("cup_upright").reshape(-1).numpy(), height)
+                        st.get("cup_upright").reshape(-1).numpy(), height,
+                        AT_CUP_RADIUS if radius is None else float(radius))
     held = st.get("cup_grasped").reshape(-1) > 0.5
     return torch.as_tensor(at) & ~held
 
@@ -261,11 +288,12 @@ def waypoint_classifier(cfg: DictConfig, frames: Any, waypoint: str, encode: Cal
     the positives, all others (at most 4,000) the negatives; ``classifier.build`` sizes it.
     ``placed`` (frames with the fingers placed near the cup, :mod:`.placed`) adds its own
     positives and negatives, all of them."""
-    labels = waypoint_labels(frames, waypoint)
+    radius = waypoint_radius(cfg)
+    labels = waypoint_labels(frames, waypoint, radius)
     if not bool(labels.any()):
         raise ValueError(f"diagnose.waypoint={waypoint!r}: no robot frame holds it, so rung 2 "
                          f"has no positives for it")
-    extra = None if placed is None else (placed, waypoint_labels(placed, waypoint))
+    extra = None if placed is None else (placed, waypoint_labels(placed, waypoint, radius))
     return _one_head_classifier(cfg, frames, labels, encode, extra)
 
 
@@ -358,8 +386,9 @@ class WaypointStagePolicy(LatentStagePolicy):
 
     def __init__(self, model: Any, classifiers: Any, planner: Any, action_dim: int,
                  waypoints: dict[str, Any], stage: int, alpha: float,
-                 weight: float | None = None) -> None:
+                 weight: float | None = None, radius: float | None = None) -> None:
         super().__init__(model, classifiers, planner, action_dim)
+        self.radius = radius  # the waypoints' window (m from the cup's axis), for the counts
         if not waypoints:
             raise ValueError("WaypointStagePolicy needs at least one waypoint")
         self.waypoints = dict(waypoints)  # name -> its classifier (head 1), in order
@@ -411,13 +440,12 @@ class WaypointStagePolicy(LatentStagePolicy):
                     self.planner.reset()  # the next goal: plan afresh, no warm start
         return super().act(pixels, state, stage)
 
-    @staticmethod
-    def _holds(state: dict[str, Any], name: str) -> bool:
+    def _holds(self, state: dict[str, Any], name: str) -> bool:
         from tensordict import TensorDict
 
         one = TensorDict({keys.STATE: TensorDict(
             {k: torch.as_tensor(state[k]).reshape(1, -1) for k in WAYPOINT_STATE}, [1])}, [1])
-        return bool(waypoint_labels(one, name)[0])
+        return bool(waypoint_labels(one, name, self.radius)[0])
 
 
 CUP_FIRST_TASKS = ("coffee", "reach")  # stage 1 is at the standing cup: ClosestToCup's
@@ -809,7 +837,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         classifiers, held_pr = {}, {}
         for name in waypoints:
             classifiers[name] = waypoint_classifier(cfg, train, name, model.encode, placed)
-            at = waypoint_labels(held_all, name)
+            at = waypoint_labels(held_all, name, waypoint_radius(cfg))
             held_pr[name] = precision_recall_table(classifiers[name].prob, held_latents,
                                                    torch.stack([~at, at], -1), alpha)[0]
         weight = cfg.diagnose.get("waypoint_weight")
@@ -820,7 +848,8 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                            for name, c in classifiers.items()}
         policy = WaypointStagePolicy(model, clf_plan, planner, env.action_dim, classifiers,
                                      WAYPOINTS[waypoints[0]]["stage"], wp_alpha,
-                                     None if weight is None else float(weight))
+                                     None if weight is None else float(weight),
+                                     waypoint_radius(cfg))
         rounds = int(cfg.diagnose.get("waypoint_refine", 0) or 0)
         refined = []
         if rounds:
@@ -832,7 +861,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
             for name in waypoints:  # the refined classifiers on the same held-out frames
                 c = policy.waypoints[name]
                 c = c.classifiers if isinstance(c, Guarded) else c
-                at = waypoint_labels(held_all, name)
+                at = waypoint_labels(held_all, name, waypoint_radius(cfg))
                 held_pr[name] = precision_recall_table(c.prob, held_latents,
                                                        torch.stack([~at, at], -1), alpha)[0]
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,

@@ -30,15 +30,17 @@ SEED_OFFSET = 90_000  # their scenes' seeds: cfg.seed + this, apart from every t
 STATE_KEYS = ("ee_pos", "cup_pos", "cup_upright", "cup_grasped")
 
 
-def sample_near_cup(rng: np.random.Generator, window: tuple[float, float] | None
-                    ) -> np.ndarray:
+def sample_near_cup(rng: np.random.Generator, window: tuple[float, float] | None,
+                    radius: float | None = None) -> np.ndarray:
     """An offset in the box; with ``window`` (a height range over the cup's axis), one
-    inside it (tcp within AT_CUP_RADIUS of the axis and the height in the window)."""
+    inside it (tcp within ``radius``, default AT_CUP_RADIUS, of the axis and the height in
+    the window)."""
     from avid_rl.sim.tasks.reach import AT_CUP_RADIUS
 
+    radius = AT_CUP_RADIUS if radius is None else float(radius)
     while True:
         off = rng.uniform(NEAR_CUP_LOW, NEAR_CUP_HIGH)
-        if window is None or (np.hypot(off[0], off[1]) <= AT_CUP_RADIUS
+        if window is None or (np.hypot(off[0], off[1]) <= radius
                                and window[0] <= off[2] <= window[1]):
             return off
 
@@ -46,12 +48,13 @@ def sample_near_cup(rng: np.random.Generator, window: tuple[float, float] | None
 def near_cup_frames(cfg: Any, n: int, seed: int, waypoints: Sequence[str]) -> TensorDict:
     """``n`` frames of the task's robot with the open fingers placed near the standing cup:
     ``pixels`` (uint8) and the ``state`` keys the waypoint labels read (``STATE_KEYS``)."""
-    from avid_rl.diagnostics.ladder import waypoint_height
+    from avid_rl.diagnostics.ladder import waypoint_height, waypoint_radius
     from avid_rl.envs.avid_env import make_env
 
     if n < 1:
         raise ValueError(f"near_cup_frames needs n >= 1, got {n}")
     windows = [waypoint_height(w) for w in waypoints]
+    radius = waypoint_radius(cfg)
     env = make_env(cfg, "robot", setting="default", seed=seed)
     rng = np.random.default_rng(seed)
     size = int(cfg.env.image_size)
@@ -66,7 +69,7 @@ def near_cup_frames(cfg: Any, n: int, seed: int, waypoints: Sequence[str]) -> Te
         physics = composer_env.physics
         cup = task.cup.bottom_pos(physics)
         window = windows[(i // 2) % len(windows)] if i % 2 == 0 else None
-        task.embodiment.arm.place_tcp(physics, cup + sample_near_cup(rng, window))
+        task.embodiment.arm.place_tcp(physics, cup + sample_near_cup(rng, window, radius))
         task.embodiment.arm.set_fingers(physics, task.embodiment.arm.finger_open)
         physics.forward()
         pixels[i] = task.camera.render(physics)

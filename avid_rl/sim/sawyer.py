@@ -43,7 +43,7 @@ FINGER_OPEN = 0.05  # inner face distance from the centre line when open (the la
 FINGER_OPEN_RANGE = (0.04, 0.08)  # the openings a task may ask for (m)
 FINGER_WIDTH = 0.026  # each pad's width across the grip (y), the lab's; a task's
 #                       ``finger_width`` widens it: the cup is held off the axis that far
-FINGER_WIDTH_RANGE = (0.02, 0.06)  # the pad widths a task may ask for (m)
+FINGER_WIDTH_RANGE = (0.02, 0.10)  # the pad widths a task may ask for (m)
 PAD_BELOW_TCP = 0.024  # the finger pads reach this far below the tcp
 FINGER_CLOSED_TARGET = -0.006  # position target when closing (limit is 0), sets the force
 FINGER_KP = 500.0

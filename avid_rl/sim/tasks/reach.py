@@ -24,17 +24,19 @@ ABOVE_CUP_HEIGHT = (0.11, 0.17)  # tcp this high (m) above the cup's bottom: the
 
 
 def fingers_at_cup(ee: np.ndarray, cup: np.ndarray, upright: np.ndarray,
-                   height: tuple[float, float] = AT_CUP_HEIGHT) -> np.ndarray:
+                   height: tuple[float, float] = AT_CUP_HEIGHT,
+                   radius: float = AT_CUP_RADIUS) -> np.ndarray:
     """``reach``'s stage 1 from quantities, element-wise over leading axes: the tcp ``ee``
-    ``[..., 3]`` within AT_CUP_RADIUS of the axis of the cup standing at ``cup`` (its
-    bottom, ``[..., 3]``) and ``height`` (AT_CUP_HEIGHT) above it, the cup upright
+    ``[..., 3]`` within ``radius`` (AT_CUP_RADIUS) of the axis of the cup standing at
+    ``cup`` (its bottom, ``[..., 3]``) and ``height`` (AT_CUP_HEIGHT) above it, the cup upright
     (``upright``: the cosine of its axis to vertical, ``[...]``). The one place this
     predicate is written: the task, the sim planner's predicted states and the ladder's
-    waypoint labels read it (the ladder's ``above_cup`` with ABOVE_CUP_HEIGHT)."""
+    waypoint labels read it (the ladder's ``above_cup`` with ABOVE_CUP_HEIGHT; its
+    ``diagnose.waypoint_radius`` widens the window for a gripper that clears more)."""
     ee, cup, upright = np.asarray(ee), np.asarray(cup), np.asarray(upright)
     lo, hi = height
     rel_z = ee[..., 2] - cup[..., 2]
-    return ((np.linalg.norm(ee[..., :2] - cup[..., :2], axis=-1) <= AT_CUP_RADIUS)
+    return ((np.linalg.norm(ee[..., :2] - cup[..., :2], axis=-1) <= radius)
             & (rel_z >= lo) & (rel_z <= hi) & (upright >= UPRIGHT_COS))
 
 
