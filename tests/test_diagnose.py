@@ -179,11 +179,14 @@ def test_bad_waypoint_fails_before_writing(tmp_path: Path, overrides, match) -> 
     assert not (tmp_path / "run").exists() and not (tmp_path / "cache").exists()
 
 
-def _cup_state(ee, cup=(0.0, 0.0, 0.0), upright=1.0, grasped=0.0):
+def _cup_state(ee, cup=(0.0, 0.0, 0.0), upright=1.0, grasped=0.0, grip=None):
     import torch
 
-    return {"ee_pos": torch.tensor(ee), "cup_pos": torch.tensor(cup),
-            "cup_upright": torch.tensor([upright]), "cup_grasped": torch.tensor([grasped])}
+    state = {"ee_pos": torch.tensor(ee), "cup_pos": torch.tensor(cup),
+             "cup_upright": torch.tensor([upright]), "cup_grasped": torch.tensor([grasped])}
+    if grip is not None:
+        state["grip"] = torch.tensor([grip])
+    return state
 
 
 def test_waypoint_labels_hold_for_open_fingers_around_the_standing_cup_only():
@@ -544,24 +547,31 @@ def test_knock_causes_read_what_the_fingers_did_as_the_cup_began_to_fall():
         # came down 3 cm onto the cup's rim, 2.5 cm off its axis: the cup tilts
         "down": [([0.025, 0, g + 0.06], 1.0, 0), ([0.025, 0, g + 0.03], 1.0, 0),
                  ([0.025, 0, g + 0.02], tilted, 0)],
-        # held, then the cup tilts out of the pads
+        # held, then the cup tilts out of the pads, the grip shut (closure 0.55 -> 0.6)
         "dropped": [([0, 0, g], 1.0, 1), ([0, 0, g + 0.02], 1.0, 1), ([0, 0, g + 0.03], tilted, 0)],
+        # held, then the fingers open (closure 0.55 -> 0.3) and the cup tilts out
+        "let go": [([0, 0, g], 1.0, 1), ([0, 0, g + 0.02], 1.0, 1), ([0, 0, g + 0.03], tilted, 0)],
         # swept along x into the cup's side
         "sideways": [([-0.08, 0, g], 1.0, 0), ([-0.04, 0, g], 1.0, 0), ([-0.01, 0, g], tilted, 0)],
         "not knocked": [([0, 0, g + 0.1], 1.0, 0)],
     }
+    closures = {"dropped": [0.55, 0.55, 0.6], "let go": [0.55, 0.55, 0.3]}
     tracked = ClosestToCup(_StillPolicy())
-    for i, steps in enumerate(trials.values()):
+    for i, (name, steps) in enumerate(trials.items()):
         tracked.reseed(i)
-        for ee, up, held in steps:
-            tracked.act(None, _cup_state(ee, upright=up, grasped=held), 1)
-    causes = tracked.knock_causes([True, True, True, False])
-    assert [c and c["cause"] for c in causes] == ["down", "dropped", "sideways", None]
+        for k, (ee, up, held) in enumerate(steps):
+            grip = closures[name][k] if name in closures else None
+            tracked.act(None, _cup_state(ee, upright=up, grasped=held, grip=grip), 1)
+    causes = tracked.knock_causes([True, True, True, True, False])
+    assert [c and c["cause"] for c in causes] == ["down", "dropped", "dropped", "sideways", None]
+    # whether the fingers opened is read from the closure only where the state has it
+    assert [c and c["released"] for c in causes] == [None, False, True, None, None]
     assert causes[0]["tcp_over_grasp_m"] == pytest.approx(0.03)
     assert causes[0]["tcp_from_axis_m"] == pytest.approx(0.025)
-    assert causes[2]["tcp_from_axis_xy_m"] == pytest.approx([-0.04, 0.0])
+    assert causes[3]["tcp_from_axis_xy_m"] == pytest.approx([-0.04, 0.0])
     text = knock_text(causes)
-    assert text.startswith("knocked over in 3 of 4 trials") and "down 1 (tcp +3.0 cm" in text
+    assert text.startswith("knocked over in 4 of 5 trials") and "down 1 (tcp +3.0 cm" in text
+    assert "dropped 2 (" in text and "the fingers opened in 1)" in text
     assert ("sideways 1 (tcp +0.0 cm over the grasp point, 4.0 cm from the axis: |x| 4.0, "
             "|y| 0.0)") in text
     assert knock_text([None, None]) == "no cup knocked over"

@@ -448,6 +448,7 @@ class WaypointStagePolicy(LatentStagePolicy):
         return bool(waypoint_labels(one, name, self.radius)[0])
 
 
+RELEASE_CLOSURE = 0.05  # a drop where the fingers' closure fell by more: the policy let go
 CUP_FIRST_TASKS = ("coffee", "reach")  # stage 1 is at the standing cup: ClosestToCup's
 
 
@@ -467,8 +468,9 @@ class ClosestToCup:
         self.alpha = alpha
         self.closest: list[float] = []
         self.first_stops: list[str | None] = []
-        # per trial, per step before an action: (tcp xyz, cup bottom xyz, cup axis z, held)
-        self.history: list[list[tuple[np.ndarray, np.ndarray, float, bool]]] = []
+        # per trial, per step before an action: (tcp xyz, cup bottom xyz, cup axis z, held,
+        # the fingers' closure: 0 open .. 1 touching; nan where the state has no "grip")
+        self.history: list[list[tuple[np.ndarray, np.ndarray, float, bool, float]]] = []
 
     def reset(self) -> None:
         self.policy.reset()
@@ -501,7 +503,9 @@ class ClosestToCup:
             self.history[-1].append((
                 tcp.double().numpy().copy(), cup.double().numpy().copy(),
                 float(torch.as_tensor(state["cup_upright"]).reshape(-1)[0]),
-                bool(torch.as_tensor(state["cup_grasped"]).reshape(-1)[0] > 0.5)))
+                bool(torch.as_tensor(state["cup_grasped"]).reshape(-1)[0] > 0.5),
+                float(torch.as_tensor(state["grip"]).reshape(-1)[0]) if "grip" in state
+                else float("nan")))
         return self.policy.act(pixels, state, stage)
 
     def knock_causes(self, knocked: list[bool]) -> list[dict[str, Any] | None]:
@@ -511,7 +515,10 @@ class ClosestToCup:
         that step (the one before it if the trial ended there), "down" / "up" (mostly
         vertical, over 0.5 cm) or "sideways"; with the tcp's height over the cup's grasp
         point and its offset from the cup's axis along the fingers' travel (x) and across
-        the pads (y) as the step began."""
+        the pads (y) as the step began. A drop also records ``released``: whether the
+        fingers opened (their closure fell by more than RELEASE_CLOSURE) between the last
+        held step and the fall, i.e. the policy let go, rather than the cup slipping out of
+        a grip that stayed shut."""
         from avid_rl.sim.props import CUP_GRASP_HEIGHT
         from avid_rl.sim.tasks import UPRIGHT_COS
 
@@ -526,8 +533,13 @@ class ClosestToCup:
             after = hist[j + 1][0] if j + 1 < len(hist) else None
             move = (after - tcp if after is not None
                     else tcp - hist[j - 1][0] if j > 0 else np.zeros(3))
-            if any(h[3] for h in hist[max(0, j - 3):j + 1]):
+            released = None
+            held = [i for i in range(max(0, j - 3), j + 1) if hist[i][3]]
+            if held:
                 cause = "dropped"
+                closure = [h[4] for h in hist[held[-1]:j + 2]]
+                if not np.isnan(closure).any():
+                    released = bool(closure[0] - min(closure) > RELEASE_CLOSURE)
             elif abs(move[2]) > 0.005 and abs(move[2]) >= np.hypot(move[0], move[1]):
                 cause = "down" if move[2] < 0 else "up"
             else:
@@ -535,7 +547,8 @@ class ClosestToCup:
             causes.append({"cause": cause, "step": j,
                            "tcp_over_grasp_m": float(tcp[2] - cup[2] - CUP_GRASP_HEIGHT),
                            "tcp_from_axis_m": float(np.hypot(*(tcp[:2] - cup[:2]))),
-                           "tcp_from_axis_xy_m": [float(v) for v in tcp[:2] - cup[:2]]})
+                           "tcp_from_axis_xy_m": [float(v) for v in tcp[:2] - cup[:2]],
+                           "released": released})
         return causes
 
     def summary(self) -> str:
@@ -565,8 +578,10 @@ def knock_text(knocks: list[dict[str, Any] | None]) -> str:
             over = np.median([k["tcp_over_grasp_m"] for k in group]) * 100
             axis = np.median([k["tcp_from_axis_m"] for k in group]) * 100
             ax, ay = np.median(np.abs([k["tcp_from_axis_xy_m"] for k in group]), axis=0) * 100
+            let_go = sum(bool(k.get("released")) for k in group)
+            opened = f", the fingers opened in {let_go}" if cause == "dropped" else ""
             parts.append(f"{cause} {len(group)} (tcp {over:+.1f} cm over the grasp point, "
-                         f"{axis:.1f} cm from the axis: |x| {ax:.1f}, |y| {ay:.1f})")
+                         f"{axis:.1f} cm from the axis: |x| {ax:.1f}, |y| {ay:.1f}{opened})")
     return (f"knocked over in {len(hits)} of {len(knocks)} trials, as the cup began to "
             f"fall: {', '.join(parts)}")
 
