@@ -271,3 +271,34 @@ def test_action_cost_holds_still_where_the_reward_is_flat() -> None:
     assert moves[1.0] < 0.1 < moves[0.0], moves
     with pytest.raises(ValueError, match="action_cost"):
         LatentCEM(linear_world_model(), plateau, action_dim=A, action_cost=-1.0)
+
+
+def test_grip_hold_keeps_the_grip_until_the_plan_clearly_asks_for_the_other() -> None:
+    """planner.grip_hold: the env closes the fingers where the grip command is > 0, and a
+    CEM mean over elites that disagree sits near 0; with the hold, a command of the other
+    sign weaker than the hold keeps the last one, so a grasped cup is not let go by noise.
+    A new trial (reseed) forgets the last command."""
+    planned = [0.8, -0.2, -0.3, -0.7, 0.1, 0.6]
+
+    def executed(hold: float) -> list[float]:
+        cem = LatentCEM(linear_world_model(), lambda z: -z.norm(dim=-1), action_dim=A,
+                        horizon=2, num_candidates=8, num_elites=2, iterations=1, seed=0,
+                        grip_hold=hold)
+        script = iter(planned)
+        cem.plan = lambda latent: torch.full((1, 2, A), next(script))
+        return [round(float(cem.act(torch.zeros(1, D))[0, -1]), 3) for _ in planned]
+
+    assert executed(0.0) == planned
+    assert executed(0.5) == [0.8, 0.8, 0.8, -0.7, -0.7, 0.6]
+    cem = LatentCEM(linear_world_model(), lambda z: -z.norm(dim=-1), action_dim=A, seed=0,
+                    horizon=2, num_candidates=8, num_elites=2, iterations=1, grip_hold=0.5)
+    grips = iter([0.8, -0.2])
+    cem.plan = lambda latent: torch.full((1, 2, A), next(grips))
+    cem.act(torch.zeros(1, D))
+    cem.reseed(1)
+    assert float(cem.act(torch.zeros(1, D))[0, -1]) == pytest.approx(-0.2)
+    for bad, match in ((1.5, "grip_hold"), (True, "grip_hold")):
+        with pytest.raises(ValueError, match=match):
+            LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A, grip_hold=bad)
+    with pytest.raises(ValueError, match="grip_dim=7"):
+        LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A, grip_dim=7)

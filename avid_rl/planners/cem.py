@@ -108,6 +108,13 @@ class LatentCEM(LatentPlannerBase):
         action_cost: subtracted from each candidate's score times its actions' squared sum
             (over the horizon and the action dimensions): where the reward is flat, as
             ``log C`` is at a goal, the plan that holds still wins (0 = none).
+        grip_hold: hysteresis on the binary grip command (action dimension ``grip_dim``,
+            the env closes the fingers where it is > 0): the executed command keeps the
+            sign of the last one unless the plan asks for the other with at least this
+            magnitude. The plan is a mean over elites, so where they disagree about the
+            grip it sits near 0 and its sign flips from step to step, which opens fingers
+            around a grasped cup (``docs/diagnose.md``). 0 = off: the plan's sign, as is.
+        grip_dim: which action dimension is the grip (default: the last).
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -119,11 +126,20 @@ class LatentCEM(LatentPlannerBase):
                  action_high: float | Sequence[float] = 1.0, in_key: str = keys.LATENT,
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
                  compile: bool = False, seed: int | None = None,
-                 action_cost: float = 0.0) -> None:
+                 action_cost: float = 0.0, grip_hold: float = 0.0,
+                 grip_dim: int = -1) -> None:
         super().__init__(model, action_dim, in_key, out_key)
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
         self.action_cost = float(action_cost)
+        if isinstance(grip_hold, bool) or not 0.0 <= float(grip_hold) <= 1.0:
+            raise ValueError(f"grip_hold must be in [0, 1] (the plan's grip command that "
+                             f"overrides the last one's sign; 0 = off), got {grip_hold!r}")
+        if not -action_dim <= int(grip_dim) < action_dim:
+            raise ValueError(f"grip_dim={grip_dim} is not an action dimension of "
+                             f"{action_dim}")
+        self.grip_hold, self.grip_dim = float(grip_hold), int(grip_dim) % action_dim
+        self._last_grip: torch.Tensor | None = None  # [B], the last executed grip command
         check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
                         reward_on)
         self.action_low, self.action_high = action_bounds(action_low, action_high, action_dim)
@@ -334,10 +350,27 @@ class LatentCEM(LatentPlannerBase):
         replan = (self._calls % self.action_repeat == 0 or self._cached_action is None
                   or self._cached_action.shape[0] != latent.shape[0])
         if replan:
-            self._cached_action = self.plan(latent)[:, 0].clone()
+            self._cached_action = self._held(self.plan(latent)[:, 0].clone())
             self._calls = 0
         self._calls += 1
         return self._cached_action.clone()
+
+    def _held(self, action: torch.Tensor) -> torch.Tensor:
+        """``action`` [B, A] with ``grip_hold``'s hysteresis on the grip command."""
+        if not self.grip_hold:
+            return action
+        grip = action[:, self.grip_dim]
+        last = self._last_grip
+        if last is not None and last.shape == grip.shape:
+            flips = ((grip > 0) != (last > 0)) & (grip.abs() < self.grip_hold)
+            grip[flips] = last[flips]
+        self._last_grip = grip.clone()
+        return action
+
+    def reseed(self, seed: int) -> None:
+        """A new trial: restart the generator and forget the last grip command."""
+        super().reseed(seed)
+        self._last_grip = None
 
     def flops_per_plan(self, batch: int = 1) -> float:
         """Matmul FLOPs of the dynamics rollouts of one ``plan`` (2·m·n·k per matmul)."""

@@ -72,6 +72,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "world_model.train.refit_horizon": ("world_model.train.refit_steps", 0),
     "world_model.train.refit_batch_size": ("world_model.train.refit_steps", 0),
     "world_model.train.refit_lr": ("world_model.train.refit_steps", 0),
+    "planner.grip_hold": ("planner.grip_hold", 0.0),
 }
 
 

@@ -15,6 +15,8 @@ action_repeat: 1
 keep_mean: true
 action_cost: 0.0               # score -= cost * sum of squared actions: hold still where the
                                # reward is flat (at a goal); docs/diagnose.md
+grip_hold: 0.0                 # > 0: the executed grip keeps its last sign unless the plan
+                               # asks for the other by at least this much (docs/diagnose.md)
 action_low: -1.0
 action_high: 1.0
 fused: true
