@@ -297,7 +297,7 @@ def test_grip_hold_keeps_the_grip_until_the_plan_clearly_asks_for_the_other() ->
     cem.act(torch.zeros(1, D))
     cem.reseed(1)
     assert float(cem.act(torch.zeros(1, D))[0, -1]) == pytest.approx(-0.2)
-    for bad, match in ((1.5, "grip_hold"), (True, "grip_hold")):
+    for bad, match in ((1.5, "grip_hold"), (True, "grip_hold"), ("tight", "got 'tight'")):
         with pytest.raises(ValueError, match=match):
             LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A, grip_hold=bad)
     with pytest.raises(ValueError, match="grip_dim=7"):

@@ -132,7 +132,8 @@ class LatentCEM(LatentPlannerBase):
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
         self.action_cost = float(action_cost)
-        if isinstance(grip_hold, bool) or not 0.0 <= float(grip_hold) <= 1.0:
+        if (isinstance(grip_hold, bool) or not isinstance(grip_hold, (int, float))
+                or not 0.0 <= grip_hold <= 1.0):
             raise ValueError(f"grip_hold must be in [0, 1] (the plan's grip command that "
                              f"overrides the last one's sign; 0 = off), got {grip_hold!r}")
         if not -action_dim <= int(grip_dim) < action_dim:
