@@ -114,6 +114,9 @@ class LatentCEM(LatentPlannerBase):
             magnitude. The plan is a mean over elites, so where they disagree about the
             grip it sits near 0 and its sign flips from step to step, which opens fingers
             around a grasped cup (``docs/diagnose.md``). 0 = off: the plan's sign, as is.
+            The last command is kept across MPC segments (a cup held at the end of stage 1
+            stays held into stage 2) and forgotten at ``reseed``, each evaluation trial's
+            start; Algorithm 1's attempts do not reseed, so there it carries over.
         grip_dim: which action dimension is the grip (default: the last).
     """
 
