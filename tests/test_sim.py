@@ -217,6 +217,12 @@ def test_settings_reset_cleanly(task):
         if setting == "cup_in_gripper":
             assert state["cup_grasped"][0] == 1.0
             assert env.task.stage_predicates(env.physics)[3 if task == "cup_retrieval" else 0]
+        if setting == "cup_over_slot":  # held just over the machine's slot, not yet in it
+            slot = env.task.machine.slot_pos(env.physics)
+            assert state["cup_grasped"][0] == 1.0
+            assert np.all(np.abs(state["cup_pos"][:2] - slot[:2]) <= 0.041)
+            assert 0.0 < state["cup_pos"][2] - slot[2] <= 0.065
+            assert not env.task.stage_predicates(env.physics)[1]
 
 
 

@@ -17,6 +17,8 @@ BESIDE_CUP_GAP = (0.025, 0.06)  # m: ``grip_beside_cup``'s tcp distance from the
 BESIDE_CUP_Z = (-0.01, 0.03)  # m: ... and its height from the grasp height
 OVER_CUP_XY = 0.03  # m: ``grip_over_cup``'s tcp offset from the cup's axis (per axis)
 OVER_CUP_Z = (0.01, 0.1)  # m: ... and the finger pads' height above the cup's rim
+OVER_SLOT_XY = 0.04  # m: ``cup_over_slot``'s held cup's axis offset from the slot (per axis)
+OVER_SLOT_Z = (0.005, 0.06)  # m: ... and its bottom's height above the tray
 
 
 class CoffeeTask(AvidTask):
@@ -24,9 +26,10 @@ class CoffeeTask(AvidTask):
 
     NAME = "coffee"
     SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
-                "gripper_around_cup", "grip_beside_cup", "grip_over_cup", "hover_over_cup")
+                "gripper_around_cup", "grip_beside_cup", "grip_over_cup", "hover_over_cup",
+                "cup_over_slot")
     OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup", "grip_over_cup",
-                       "hover_over_cup")
+                       "hover_over_cup", "cup_over_slot")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -80,6 +83,8 @@ class CoffeeTask(AvidTask):
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
             return ee, True
+        elif self.setting == "cup_over_slot":
+            return self._over_slot_start(slot, random_state), True
         elif self.setting == "cup_in_machine":
             jitter = random_state.uniform(-0.008, 0.008, 2)
             self.cup.set_cup_pose(physics, [slot[0] + jitter[0], slot[1] + jitter[1], slot[2]])
@@ -136,6 +141,18 @@ class CoffeeTask(AvidTask):
         from this camera looks like the fingers around it."""
         xy = cup_xy + random_state.uniform(-OVER_CUP_XY, OVER_CUP_XY, 2)
         return np.array([*xy, CUP_HEIGHT + PAD_BELOW_TCP + random_state.uniform(*OVER_CUP_Z)])
+
+    @staticmethod
+    def _over_slot_start(slot: np.ndarray, random_state) -> np.ndarray:
+        """``cup_over_slot``: the person leaves the cup in the closed gripper just over the
+        machine's slot (its axis within OVER_SLOT_XY of the slot's, its bottom OVER_SLOT_Z
+        above the tray), so random segments hold stage 2's own moment: the cup let go
+        into the slot, or beside it. Elsewhere no random frame has the cup held there,
+        so to a C_2 trained on them a held cup over the slot looks like a negative and
+        letting go anywhere near it like the goal (``docs/diagnose.md``)."""
+        xy = slot[:2] + random_state.uniform(-OVER_SLOT_XY, OVER_SLOT_XY, 2)
+        bottom = slot[2] + random_state.uniform(*OVER_SLOT_Z)
+        return np.array([*xy, bottom + CUP_GRASP_HEIGHT])
 
     def _fingers_closed_at_start(self) -> bool:
         return self.setting in ("grip_beside_cup", "grip_over_cup")
