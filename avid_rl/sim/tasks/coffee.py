@@ -148,8 +148,8 @@ class CoffeeTask(AvidTask):
         machine's slot (its axis within OVER_SLOT_XY of the slot's, its bottom OVER_SLOT_Z
         above the tray), so random segments hold stage 2's own moment: the cup let go
         into the slot, or beside it. Elsewhere no random frame has the cup held there,
-        so to a C_2 trained on them a held cup over the slot looks like a negative and
-        letting go anywhere near it like the goal (``docs/diagnose.md``)."""
+        so a C_2 trained on them has never seen a held cup over the slot, nor a release
+        beside it (``docs/diagnose.md``)."""
         xy = slot[:2] + random_state.uniform(-OVER_SLOT_XY, OVER_SLOT_XY, 2)
         bottom = slot[2] + random_state.uniform(*OVER_SLOT_Z)
         return np.array([*xy, bottom + CUP_GRASP_HEIGHT])
