@@ -850,9 +850,10 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
 
             placed = near_cup_frames(cfg, n_placed, int(cfg.seed) + SEED_OFFSET, waypoints)
         classifiers, held_pr = {}, {}
+        radius = waypoint_radius(cfg)
         for name in waypoints:
             classifiers[name] = waypoint_classifier(cfg, train, name, model.encode, placed)
-            at = waypoint_labels(held_all, name, waypoint_radius(cfg))
+            at = waypoint_labels(held_all, name, radius)
             held_pr[name] = precision_recall_table(classifiers[name].prob, held_latents,
                                                    torch.stack([~at, at], -1), alpha)[0]
         weight = cfg.diagnose.get("waypoint_weight")
@@ -863,8 +864,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                            for name, c in classifiers.items()}
         policy = WaypointStagePolicy(model, clf_plan, planner, env.action_dim, classifiers,
                                      WAYPOINTS[waypoints[0]]["stage"], wp_alpha,
-                                     None if weight is None else float(weight),
-                                     waypoint_radius(cfg))
+                                     None if weight is None else float(weight), radius)
         rounds = int(cfg.diagnose.get("waypoint_refine", 0) or 0)
         refined = []
         if rounds:
@@ -876,7 +876,7 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
             for name in waypoints:  # the refined classifiers on the same held-out frames
                 c = policy.waypoints[name]
                 c = c.classifiers if isinstance(c, Guarded) else c
-                at = waypoint_labels(held_all, name, waypoint_radius(cfg))
+                at = waypoint_labels(held_all, name, radius)
                 held_pr[name] = precision_recall_table(c.prob, held_latents,
                                                        torch.stack([~at, at], -1), alpha)[0]
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
