@@ -52,6 +52,12 @@ def _positive_budgets(cfg: DictConfig) -> None:
             value = node.get(key)
             if value is not None and int(value) < 1:
                 raise ConfigError(f"data.{name}.{key}={value}: must be >= 1")
+    from avid_rl.data.collect import check_grip_switch
+
+    try:
+        check_grip_switch(OmegaConf.select(cfg, "data.robot_random.grip_switch"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
     size = OmegaConf.select(cfg, "env.image_size")
     if size is not None and (int(size) < 16 or int(size) & (int(size) - 1)):
         raise ConfigError(f"env.image_size={size}: must be a power of two >= 16 (the "

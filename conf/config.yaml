@@ -108,6 +108,10 @@ data:
     steps: 30
     setting_changes: ${task.budget.setting_changes}
     settings: []  # empty: cycle through every setting of the task
+    # null: the random grip command is AR(1) like the motion (a handed-over cup is dropped
+    # within ~2 steps); p: a binary grip that starts where the fingers are and changes sign
+    # with probability p each step, so cups get carried (docs/diagnose.md)
+    grip_switch: null
   robot_demos: {episodes: 10, steps: "${task.demo_steps}"}
   # Use your own videos as the human demos: a dataset written by job=ingest.
   human_demos_path: null

@@ -89,7 +89,10 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     for key in ("proprio", "proprio_keys", "refit_steps", "refit_horizon", "refit_batch_size",
                 "refit_lr"):
         del without["world_model"]["train"][key]
+    del without["data"]["robot_random"]["grip_switch"]
     assert phase_key(base, wm) == phase_key(OmegaConf.create(without), wm)
+    sticky = smoke_cfg(tmp_path, "data.robot_random.grip_switch=0.05")
+    assert phase_key(sticky, PHASE_INPUTS["collect"]) != phase_key(base, PHASE_INPUTS["collect"])
     horizon_only = smoke_cfg(tmp_path, "world_model.train.refit_horizon=4")
     assert phase_key(horizon_only, wm) == phase_key(base, wm)  # a no-op while refit is off
     refit = smoke_cfg(tmp_path, "world_model.train.refit_steps=10")

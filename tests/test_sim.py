@@ -91,6 +91,25 @@ def test_set_offset_moves_one_waypoint_and_refuses_what_is_not_in_the_plan():
     assert np.linalg.norm(state["ee_pos"] - state["handle_pos"]) > 0.02
 
 
+def test_start_at_carries_a_held_cup_into_the_slot():
+    """From the cup already in the gripper, the plan from its lift on puts it in the slot
+    (stage 2) without the approach and grasp before it (the stage-2 plans' benchmark)."""
+    env = env_for("coffee", "robot", setting="cup_in_gripper")
+    ts = env.reset()
+    ctrl = ScriptedController("coffee", "robot", rng=0, noise=0.1)
+    ctrl.reset(env)
+    with pytest.raises(ValueError, match="no waypoint 'carry'"):
+        ctrl.start_at("carry")
+    ctrl.start_at("lift")
+    assert ctrl.waypoint == "lift"
+    for _ in range(60):
+        if ctrl.waypoint == "out of slot":
+            break
+        ts = env.step(ctrl.act(ts))
+    assert ctrl.waypoint == "out of slot"
+    assert env.task.stage_predicates(env.physics)[1], "the cup should stand in the slot"
+
+
 def test_handle_grasp_between_refuses_a_hook_and_keeps_the_demo_grasp():
     """Closed fingers pressed on top of the bar count as stage 1 under ``contact`` but not
     under ``between``; the scripted grasp (the bar between the pads) passes both."""
@@ -519,6 +538,33 @@ def test_over_cup_settings_start_the_fingers_above_the_standing_cup(setting, clo
         assert grip > 0.9 if closed else grip < 0.1  # closed on nothing, or open
         assert not task.embodiment.holding_cup(physics) and task.stage == 0
         assert task.cup.axis_up(physics) > 0.99
+
+
+def test_grip_switch_random_data_carries_a_handed_over_cup():
+    """``data.robot_random.grip_switch``: the AR(1) grip drops a cup handed to the gripper
+    within a few steps; a binary grip that starts shut on it and rarely switches carries it
+    for most of a segment (what the world model needs to see of a carry)."""
+    from avid_rl.data.collect import SmoothRandomPolicy, check_grip_switch
+    from avid_rl.envs.avid_env import AvidEnv
+
+    for bad in (0, 1.5, True, "often"):
+        with pytest.raises(ValueError, match="grip_switch"):
+            check_grip_switch(bad)
+    env = AvidEnv("coffee", "robot", setting="cup_in_gripper", seed=3)
+    held = {}
+    for switch in (None, 0.05):
+        held[switch] = 0
+        for episode in range(6):
+            env.reset()
+            policy = SmoothRandomPolicy(np.random.default_rng(episode), grip_switch=switch)
+            policy.reset(env)
+            for _ in range(20):
+                action = policy(env)
+                if switch is not None:
+                    assert abs(action[3]) == 1.0
+                env.composer_env.step(action)
+                held[switch] += env.composer_env.task.embodiment.holding_cup(env.physics)
+    assert held[0.05] > 3 * held[None], held
 
 
 def test_gripper_around_cup_starts_the_open_fingers_at_the_grasp():

@@ -42,6 +42,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),
     (["data.robot_random.settings=[default,teleported]"], "teleported"),
+    (["data.robot_random.grip_switch=0"], "data.robot_random.grip_switch"),
+    (["data.robot_random.grip_switch=often"], "got 'often'"),
     (["+task.sim.camera_pitch=90"], "camera_pitch"),
     (["+task.sim.camera_fovy=2"], "camera_fovy"),
     (["+task.sim.camera_target=[0,0]"], "camera_target"),

@@ -36,22 +36,52 @@ class SmoothRandomPolicy:
 
     Uniform i.i.d. actions make the end effector jitter in place; correlated ones wander
     over the workspace, which is what random pretraining data needs to cover.
+
+    ``grip_switch`` (None: the grip command is the AR(1) process too) makes the grip a
+    binary command that starts where the fingers are (shut on a cup handed to the gripper)
+    and changes sign with this probability each step. The AR(1) grip changes sign every few
+    steps, so a cup handed to the gripper is dropped within a median 2 steps and the world
+    model never sees one carried across the table (docs/diagnose.md).
     """
 
-    def __init__(self, rng: np.random.Generator, correlation: float = 0.8, scale: float = 1.0):
+    def __init__(self, rng: np.random.Generator, correlation: float = 0.8, scale: float = 1.0,
+                 grip_switch: float | None = None, grip_dim: int = 3):
         if not 0.0 <= correlation < 1.0:
             raise ValueError(f"correlation must be in [0, 1), got {correlation}")
+        self.grip_switch = check_grip_switch(grip_switch)
         self.rng, self.correlation, self.scale = rng, correlation, scale
+        self.grip_dim = int(grip_dim)
         self._action = np.zeros(4)
 
     def reset(self, env: AvidEnv) -> None:
         self._action = self.rng.uniform(-1, 1, size=4)
+        if self.grip_switch is not None:
+            closure = float(env.composer_env.task.embodiment.grip(env.physics))
+            self._action[self.grip_dim] = 1.0 if closure > SHUT_CLOSURE else -1.0
 
     def __call__(self, env: AvidEnv) -> np.ndarray:
         noise = self.rng.normal(0.0, self.scale, size=4)
         c = self.correlation
+        grip = self._action[self.grip_dim]
         self._action = c * self._action + np.sqrt(1 - c * c) * noise
+        if self.grip_switch is not None:
+            self._action[self.grip_dim] = -grip if self.rng.random() < self.grip_switch \
+                else grip
         return np.clip(self._action, -1.0, 1.0).astype(np.float32)
+
+
+SHUT_CLOSURE = 0.2  # grip closure above which the fingers count as shut (0.43 on the cup)
+
+
+def check_grip_switch(value: Any) -> float | None:
+    """``data.robot_random.grip_switch``: None, or a probability in (0, 1]."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not 0.0 < float(value) <= 1.0:
+        raise ValueError(f"data.robot_random.grip_switch must be null or a probability in "
+                         f"(0, 1], got {value!r}")
+    return float(value)
 
 
 class ScriptedPolicy:
@@ -260,8 +290,10 @@ def collect_all(
             def make_policy(s: int, e: str = embodiment) -> Any:
                 return ScriptedPolicy(cfg.task.name, e, s, noise)
         else:
-            def make_policy(s: int) -> Any:
-                return SmoothRandomPolicy(np.random.default_rng(s))
+            grip_switch = check_grip_switch(d.get("grip_switch"))
+
+            def make_policy(s: int, switch: float | None = grip_switch) -> Any:
+                return SmoothRandomPolicy(np.random.default_rng(s), grip_switch=switch)
         results[name] = _collect(name, envs, make_policy, int(d.episodes), int(d.steps),
                                  base + 100_000 * (offset + 1), out_dir, meta, demos=demos)
     return results

@@ -194,6 +194,16 @@ class ScriptedController:
             raise ValueError(f"offset must be 3 finite numbers (m), got {offset.tolist()!r}")
         self._offsets[labels.index(label)] = offset
 
+    def start_at(self, label: str) -> None:
+        """Skip the plan's waypoints before ``label`` this episode (after ``reset``): a plan
+        from the middle of the task, e.g. the carry to the slot from a cup already in the
+        gripper (benchmarks/bench_stage_plans.py)."""
+        labels = [wp.label for wp in self._plan]
+        if label not in labels:
+            raise ValueError(f"no waypoint {label!r} in this plan (it has: {labels})")
+        self._index = labels.index(label)
+        self._active = False
+
     def ee(self) -> np.ndarray:
         return np.asarray(self.state["ee_pos"], dtype=np.float64)
 
