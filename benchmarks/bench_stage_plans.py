@@ -26,7 +26,8 @@ same overrides as the rung-2 row):
 
 It prints the tables and writes ``--out`` (json) and a PNG beside it: the scores along the
 carry (median over starts), and for the first start the real and imagined frames of the
-scripted plan and the release. Everything here reads the simulator: a diagnostic only.
+scripted plan and the release and the real frames of the closed loop, C_goal under each.
+Everything here reads the simulator: a diagnostic only.
 
 Usage (the rung-2 row's overrides after ``--``; about 3 min on a cached model):
 
@@ -127,7 +128,7 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     _, wm, model, train, _ = ladder.privileged_inputs(cfg, out.parent / "unused")
-    clf = ladder.privileged_classifiers(cfg, train, model.encode)
+    clf = ladder.privileged_classifiers(cfg, train, model.encode, wm)
     planner = build_planner(cfg, wm)
     cem = planner.planner
     length = int(cem.horizon) * int(cem.action_repeat)
@@ -201,8 +202,11 @@ def main() -> None:
             ahead = padded(scripted, t, length)
             # the CEM's plan played in the simulator from the same state (the carry's first
             # t actions replayed), against what the model imagines of it
-            cem_real = prob(encode(play(env, seed, np.concatenate(
-                [scripted[:t], cem_actions.numpy()]))[0][t + 1:]))
+            cem_frames, cem_states = play(env, seed, np.concatenate(
+                [scripted[:t], cem_actions.numpy()]))
+            cem_real = prob(encode(cem_frames[t + 1:]))
+            cem_holds = np.array([bool(torch.as_tensor(st["predicates"]).reshape(-1)[goal - 1])
+                                  for st in cem_states[t:]])
             steps.append({
                 "t": t, "real": float(real[t]),
                 "scripted": score(z[t], ahead),
@@ -213,6 +217,9 @@ def main() -> None:
                 "cem_opens": bool((cem_actions[:, 3] < 0).any()),
                 "cem_imagined_mean": float(prob(imagine(z[t], cem_actions)).mean()),
                 "cem_real_mean": float(cem_real.mean()), "cem_real_max": float(cem_real.max()),
+                # C_goal > α on the CEM's real frames: where the stage holds, and where not
+                "cem_true_passes": int(((cem_real > alpha) & cem_holds).sum()),
+                "cem_false_passes": int(((cem_real > alpha) & ~cem_holds).sum()),
                 "scripted_imagined_mean": float(prob(imagine(z[t], ahead)).mean()),
                 "scripted_real_mean": float(real[t + 1:t + 1 + length].mean())})
         along.append(steps)
@@ -224,8 +231,11 @@ def main() -> None:
         policy.reset()
         pixels, state = env.reset(seed=seed)
         closed = {"opened_at": None, "prob_at_open": None, "first_pass": None}
+        closed_frames, closed_probs = [], []
         for t in range(MAX_STEPS):
             p = policy.prob(torch.as_tensor(pixels), state, goal)
+            closed_frames.append(torch.as_tensor(pixels))
+            closed_probs.append(p)
             if p > alpha and closed["first_pass"] is None:
                 closed["first_pass"] = t
                 break  # the evaluation's segment stops here
@@ -244,6 +254,7 @@ def main() -> None:
               f"passes α at {closed['first_pass']}, holds {closed['holds']}", flush=True)
         if strip is None:
             strip = {name: played[name] for name in ("scripted", "release")}
+            strip["closed loop"] = (closed_frames, None, np.asarray(closed_probs), None, None)
 
     n = len(starts)
     print(f"\n{n} starts ({args.start}, seeds {args.first_seed}+), C_{goal}, α = {alpha}:")
@@ -275,6 +286,12 @@ def main() -> None:
           f"{np.median([s['cem_real_mean'] for s in flat]):.3f}; the scripted continuation "
           f"{np.median([s['scripted_imagined_mean'] for s in flat]):.3f} / "
           f"{np.median([s['scripted_real_mean'] for s in flat]):.3f}")
+    with_pass = [s for s in flat if s["cem_true_passes"] + s["cem_false_passes"]]
+    print(f"the CEM's plan played from the carry's states: C_{goal} > α on some frame from "
+          f"{len(with_pass)} of {total} states, with the stage holding on one of them from "
+          f"{sum(s['cem_true_passes'] > 0 for s in with_pass)}; passes with the stage "
+          f"holding / not: {sum(s['cem_true_passes'] for s in flat)} / "
+          f"{sum(s['cem_false_passes'] for s in flat)} frames")
     closed = [s["closed_loop"] for s in starts]
     opened = sum(c["opened_at"] is not None for c in closed)
     passed = sum(c["first_pass"] is not None for c in closed)
@@ -304,9 +321,10 @@ def write_figure(path: Path, along: list[list[dict]], strip: dict, goal: int, le
 
     names = ("scripted", "carry", "release", "hold", "cem")
     T = max(len(a) for a in along)
-    n_show = min(12, len(strip["scripted"][0]))
-    fig = plt.figure(figsize=(max(10, 1.1 * n_show), 9))
-    grid = fig.add_gridspec(5, n_show, height_ratios=[2.4, 1, 1, 1, 1])
+    n_show = 12
+    every = max(1, -(-len(strip["scripted"][0]) // n_show))  # the whole carry in 12 frames
+    fig = plt.figure(figsize=(13.2, 10.5))
+    grid = fig.add_gridspec(6, n_show, height_ratios=[2.4, 1, 1, 1, 1, 1])
     ax = fig.add_subplot(grid[0, :])
     for name in names:
         med = [np.median([a[t][name] for a in along if t < len(a)]) for t in range(T)]
@@ -316,22 +334,27 @@ def write_figure(path: Path, along: list[list[dict]], strip: dict, goal: int, le
     ax.set_title("the planner's score of each plan from the real latent along the scripted "
                  "carry (median over starts)")
     ax.legend(ncol=5, fontsize=8)
-    rows = [("scripted", False), ("scripted", True), ("release", False), ("release", True)]
+    rows = [("scripted", False), ("scripted", True), ("release", False), ("release", True),
+            ("closed loop", False)]
     with torch.no_grad():
         for r, (name, imagined) in enumerate(rows, start=1):
             frames, z, real, imag, imag_z = strip[name]
             for c in range(n_show):
+                t = c * every
+                if t >= len(frames):
+                    break
                 axc = fig.add_subplot(grid[r, c])
                 if imagined:  # step 0: the start's own latent, decoded
-                    latent = z[0] if c == 0 else imag_z[c - 1]
+                    latent = z[0] if t == 0 else imag_z[t - 1]
                     img = world_model.decode_pixels(latent.reshape(1, -1))[0].numpy()
-                    p = real[0] if c == 0 else imag[c - 1]
+                    p = real[0] if t == 0 else imag[t - 1]
                 else:
-                    img, p = frames[c].numpy(), real[c]
+                    img, p = frames[t].numpy(), real[t]
                 axc.imshow(img)
                 axc.set_xticks([])
                 axc.set_yticks([])
-                axc.set_xlabel(f"{p:.2f}", fontsize=7, color="green" if p > alpha else "black")
+                axc.set_xlabel(f"t={t}: {p:.2f}", fontsize=7,
+                               color="green" if p > alpha else "black")
                 if c == 0:
                     axc.set_ylabel(f"{name}\n{'imagined' if imagined else 'real'}", fontsize=8)
     fig.tight_layout()

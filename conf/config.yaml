@@ -164,6 +164,11 @@ diagnose:
   # labels the frame at every pass by the waypoint's predicate and refits on all of them
   waypoint_refine: 0
   waypoint_refine_trials: 10
+  # rung 2 only: its stage classifiers also train on the world model's imagined latents,
+  # k = 1..imagined_labels steps of open-loop rollout of the recorded actions from each
+  # robot frame, labelled by the simulator's labels of the frames they predict: the planner
+  # scores imagined latents, not encoded ones (0: none; docs/diagnose.md)
+  imagined_labels: 0
   # rung 2 only: null, or a weight w > 0 that adds w * log C_up to every planning reward,
   # C_up a privileged classifier of "the cup has not fallen over", so a rollout that knocks
   # the cup over costs the planner something (C_stage alone scores it as a standing cup)

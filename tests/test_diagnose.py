@@ -51,6 +51,8 @@ def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
     ("diagnose.privileged_positives=[]", "privileged_positives"),
     ("diagnose.start=on_the_moon", "diagnose.start"),
     ("diagnose.start=gripper_around_cup", "privileged rungs only"),
+    ("diagnose.imagined_labels=-1", "diagnose.imagined_labels"),
+    ("diagnose.imagined_labels=two", "diagnose.imagined_labels"),
 ])
 def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
                                                 match: str) -> None:
@@ -465,6 +467,48 @@ def test_rung_two_with_the_guard_reports_how_it_reads_a_fallen_cup(tmp_path):
     assert guard["weight"] == 0.5 and 0.0 <= guard["false_alarms"] <= 1.0
     # the smoke lab's few held-out episodes may hold no fallen cup: then no share, not NaN
     assert (guard["fallen_caught"] is None) == (guard["fallen_frames"] == 0)
+
+
+def test_imagined_latents_roll_out_the_recorded_actions_within_an_episode_only():
+    """diagnose.imagined_labels: the latent imagined j steps on from frame i is labelled by
+    frame i + j of the same episode, and no rollout crosses into the next episode."""
+    import torch
+    from tensordict import TensorDict
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import imagined_latents
+
+    class Shift(torch.nn.Module):  # z' = z + a[0]: the latent counts the steps taken
+        def transition(self, z, a):
+            return z + a[:, :1]
+
+    n_ep, length = 2, 5
+    steps = torch.arange(length).repeat(n_ep)
+    done = (steps >= 3).reshape(-1, 1).expand(-1, 3).clone()  # every stage done from step 3
+    frames = TensorDict({
+        keys.PIXELS: steps.reshape(-1, 1, 1, 1).expand(-1, 4, 4, 3).to(torch.uint8),
+        keys.ACTION: torch.ones(n_ep * length, 4),
+        keys.STEP: steps,
+        keys.EPISODE: torch.arange(n_ep).repeat_interleave(length),
+        keys.STATE: TensorDict({"predicates": done}, [n_ep * length])}, [n_ep * length])
+    z, labels, ok = imagined_latents(Shift(), frames, lambda p: p[:, 0, 0, :1].float(), 2,
+                                     torch.Generator().manual_seed(0))
+    assert len(z) == n_ep * ((length - 1) + (length - 2))  # none across the boundary
+    predicted_step = z[:, 0]  # = the step of the frame each imagined latent predicts
+    assert torch.equal(labels[:, 1], predicted_step >= 3) and bool(ok.all())
+    assert bool((predicted_step >= 1).all()) and bool((predicted_step < length).all())
+
+
+def test_rung_two_trains_its_classifiers_on_imagined_latents_when_asked(tmp_path):
+    out = run_job(ladder_cfg(tmp_path, "task=coffee", "diagnose.rungs=[privileged_reward]",
+                             "diagnose.trials=1", "diagnose.imagined_labels=2"))
+    report = Path(out["report"]).read_text()
+    assert "trained also on their 2-step imagined latents" in report
+    assert "imagined latents, 1-" in report  # read on imagined latents whether or not trained
+    rung = [r for r in json.loads((tmp_path / "run" / "ladder.json").read_text())
+            if r["rung"] == "privileged_reward"][0]
+    assert rung["explain"]["imagined_labels"] == 2
+    assert len(rung["explain"]["held_out_imagined_pr"]) == 3
 
 
 class _StillPolicy:

@@ -147,6 +147,16 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     elif int(d.get("waypoint_refine", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_refine refines the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
+    imagined = d.get("imagined_labels", 0)
+    if imagined is None:
+        imagined = 0
+    if not isinstance(imagined, int) or isinstance(imagined, bool) or not 0 <= imagined <= 16:
+        raise ValueError(f"diagnose.imagined_labels={imagined!r}: how many steps of the world "
+                         f"model's imagined rollouts rung 2's classifiers also train on, an "
+                         f"int in [0, 16] (0: none)")
+    if imagined and "privileged_reward" not in rungs:
+        raise ValueError(f"diagnose.imagined_labels={imagined} trains rung 2's classifiers "
+                         f"only; add privileged_reward to diagnose.rungs or drop it")
     guard = d.get("guard")
     if guard is not None:
         if isinstance(guard, bool) or not isinstance(guard, (int, float)) or not guard > 0:
@@ -715,8 +725,46 @@ def world_model_error(model: torch.nn.Module, data: dict[str, Any], horizon: int
     return out
 
 
-def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> Any:
-    """C_0..C_S trained on the simulator's stage labels of robot frames (diagnostic only)."""
+IMAGINED_CAP = 4000  # imagined latents per stage and label (as the encoded negatives)
+
+
+@torch.no_grad()
+def imagined_latents(world_model: torch.nn.Module, frames: Any, encode: Callable, k: int,
+                     generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor,
+                                                          torch.Tensor]:
+    """What a planner scores: from every frame of ``frames``' episodes, the world model's
+    open-loop rollout of the recorded actions for 1..``k`` steps. Returns the imagined
+    latents ``[M, D]``, the simulator's stage labels ``[M, S+1]`` of the real frames they
+    predict and whether those may be positives (``POSITIVE_OK``), at most
+    :data:`IMAGINED_CAP` per look-ahead drawn at random."""
+    z = torch.cat([encode(p) for p in frames.get(keys.PIXELS).split(256)])
+    actions = frames.get(keys.ACTION).to(z)
+    step = frames.get(keys.STEP).reshape(-1)
+    episode = frames.get(keys.EPISODE).reshape(-1)
+    labels = stage_labels(frames)
+    ok = (frames.get(POSITIVE_OK) if POSITIVE_OK in frames.keys()
+          else torch.ones(len(step), dtype=torch.bool))
+    n = len(step)
+    out_z, out_lab, out_ok = [], [], []
+    imagined = z.clone()
+    for j in range(1, int(k) + 1):
+        src = torch.arange(n - j)  # frame i predicts frame i + j: consecutive, one episode
+        valid = (step[src + j] == step[src] + j) & (episode[src + j] == episode[src])
+        imagined = world_model.transition(imagined[:n - j], actions[src + j - 1])
+        keep = valid.nonzero().squeeze(-1)
+        if len(keep) > IMAGINED_CAP:
+            keep = keep[torch.randperm(len(keep), generator=generator)[:IMAGINED_CAP]]
+        out_z.append(imagined[keep])
+        out_lab.append(labels[keep + j])
+        out_ok.append(ok[keep + j])
+    return torch.cat(out_z), torch.cat(out_lab), torch.cat(out_ok)
+
+
+def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable,
+                           world_model: torch.nn.Module | None = None) -> Any:
+    """C_0..C_S trained on the simulator's stage labels of robot frames (diagnostic only);
+    with ``diagnose.imagined_labels = k`` also on the ``world_model``'s imagined latents
+    (:func:`imagined_latents`), labelled by the real frames they predict."""
     from avid_rl.runs.components import build_classifiers
 
     clf = build_classifiers(cfg)
@@ -741,7 +789,21 @@ def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable) -> An
             clf.add_positives(s, pixels[approach], soft[approach, s])
         if len(neg):
             clf.add_negatives(s, pixels[neg])
-    clf.fit(encode=encode, steps=int(cfg.classifier.train.steps))
+    extra = None
+    k = int(cfg.diagnose.get("imagined_labels", 0) or 0)
+    if k:
+        if world_model is None:
+            raise ValueError("diagnose.imagined_labels needs the world model to imagine with")
+        z, lab, ok = imagined_latents(world_model, frames, encode, k, g)
+
+        def capped(part: torch.Tensor) -> torch.Tensor:
+            if len(part) <= IMAGINED_CAP:
+                return part
+            return part[torch.randperm(len(part), generator=g)[:IMAGINED_CAP]]
+
+        extra = {s: (capped(z[lab[:, s] & ok]), capped(z[~lab[:, s]]))
+                 for s in range(lab.shape[1])}
+    clf.fit(encode=encode, steps=int(cfg.classifier.train.steps), extra_latents=extra)
     return clf
 
 
@@ -815,10 +877,16 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     from avid_rl.runs.components import build_planner
 
     data, world_model, model, train, held_all = privileged_inputs(cfg, out / "unused")
-    clf = privileged_classifiers(cfg, train, model.encode)
+    clf = privileged_classifiers(cfg, train, model.encode, world_model)
     held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
     alpha = float(cfg.algorithm.alpha)
     pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
+    # what the planner scores: the same held-out episodes' imagined latents, 1..L steps on
+    look_ahead = int(cfg.planner.horizon) * int(cfg.planner.get("action_repeat", 1) or 1)
+    z_imagined, labels_imagined, _ = imagined_latents(
+        world_model, held_all, model.encode, look_ahead, torch.Generator().manual_seed(
+            int(cfg.seed)))
+    pr_imagined = precision_recall_table(clf.prob, z_imagined, labels_imagined, alpha)
     wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
     env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
     planner = build_planner(cfg, world_model)
@@ -887,8 +955,13 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                              task=cfg.task.name, desc="ladder: privileged reward")
     errs = ", ".join(f"k={k.split('_')[-1]} {v:.2f}" for k, v in wm_err.items()
                      if k.startswith("rel_err"))
+    imagined_k = int(cfg.diagnose.get("imagined_labels", 0) or 0)
+    trained = (f" (trained also on their {imagined_k}-step imagined latents)" if imagined_k
+               else "")
     text = (f"open-loop latent error / latent variance: {errs}; held-out episodes at "
-            f"α={alpha}: {_pr_text(pr)}")
+            f"α={alpha}{trained}: {_pr_text(pr)}; on the same episodes' imagined latents, 1-"
+            f"{look_ahead} steps ahead of each frame (what the planner scores): "
+            f"{_pr_text(pr_imagined)}")
     if waypoints:
         c = policy.counts
         how = ("in legs" if policy.weight is None
@@ -919,7 +992,9 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         explain["closest_to_cup_m"] = tracked.closest
         explain["first_stops"] = tracked.first_stops
         explain["knocks"] = knocks
-    return result, {"world_model": wm_err, "held_out_pr": pr, **explain, "text": text}
+    return result, {"world_model": wm_err, "held_out_pr": pr,
+                    "held_out_imagined_pr": pr_imagined, "imagined_labels": imagined_k,
+                    **explain, "text": text}
 
 
 

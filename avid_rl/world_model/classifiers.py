@@ -251,8 +251,14 @@ class StageClassifiers(nn.Module):
 
     def fit(self, encode: Encoder | None = None, steps: int | None = None,
             negatives_pool: torch.Tensor | None = None,
-            stages: Sequence[int] | None = None, restart: bool = False) -> dict[int, float]:
+            stages: Sequence[int] | None = None, restart: bool = False,
+            extra_latents: dict[int, tuple[torch.Tensor, torch.Tensor]] | None = None
+            ) -> dict[int, float]:
         """Retrain C_0..C_S (or ``stages``) on the stored images encoded by ``encode`` now.
+
+        ``extra_latents`` maps a stage to (positive, negative) latents ``[n, D]`` to train on
+        beside the encoded images, e.g. the world model's imagined latents, which are what a
+        planner scores (rung 2's ``diagnose.imagined_labels``); they are not stored.
 
         A classifier with no positives or no negatives is left untouched (and reported as
         ``nan``). ``negatives_pool`` (images) is a shortcut for ``set_background`` first.
@@ -290,11 +296,18 @@ class StageClassifiers(nn.Module):
             if not pos or not neg:
                 losses[int(stage)] = float("nan")
                 continue
+            targets = self._targets(stage)
+            more_pos, more_neg = (extra_latents or {}).get(int(stage), (None, None))
+            if more_pos is not None and len(more_pos):
+                pos = [torch.cat([pos[0], more_pos.to(pos[0])])]
+                targets = torch.cat([targets, torch.ones(len(more_pos))])
+            if more_neg is not None and len(more_neg):
+                neg.append(more_neg.to(neg[0]))
             pos, neg = pos[0].to(device), torch.cat(neg).to(device)
             lab = labelled[0].to(device) if labelled else None
             if restart:
                 self._restart_head(int(stage), device)
-            targets = self._targets(stage).to(device)
+            targets = targets.to(device)
             losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps, targets, lab)
             hard = targets >= 1.0
             if self.success is not None and bool(hard.any()):
