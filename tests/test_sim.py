@@ -242,6 +242,11 @@ def test_settings_reset_cleanly(task):
             assert np.all(np.abs(state["cup_pos"][:2] - slot[:2]) <= 0.041)
             assert 0.0 < state["cup_pos"][2] - slot[2] <= 0.065
             assert not env.task.stage_predicates(env.physics)[1]
+        if setting == "empty_at_slot":  # the open fingers there, the cup on the table
+            slot = env.task.machine.slot_pos(env.physics)
+            assert state["cup_grasped"][0] == 0.0 and state["cup_pos"][2] < 0.01
+            assert np.all(np.abs(state["ee_pos"][:2] - slot[:2]) <= 0.041)
+            assert np.linalg.norm(state["cup_pos"][:2] - slot[:2]) > 0.1
 
 
 

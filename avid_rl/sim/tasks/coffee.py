@@ -27,9 +27,9 @@ class CoffeeTask(AvidTask):
     NAME = "coffee"
     SETTINGS = ("default", "cup_in_gripper", "cup_in_machine", "cup_near_machine", "arm_low",
                 "gripper_around_cup", "grip_beside_cup", "grip_over_cup", "hover_over_cup",
-                "cup_over_slot")
+                "cup_over_slot", "empty_at_slot")
     OPT_IN_SETTINGS = ("arm_low", "gripper_around_cup", "grip_beside_cup", "grip_over_cup",
-                       "hover_over_cup", "cup_over_slot")
+                       "hover_over_cup", "cup_over_slot", "empty_at_slot")
     STAGE_NAMES = ("cup_picked_up", "cup_in_machine", "above_button")
     FINAL_STAGES = ("above_button", "pressed")
 
@@ -67,7 +67,7 @@ class CoffeeTask(AvidTask):
         slot = self.machine.slot_pos(physics)
         ee = self._random_ee(random_state)
         if self.setting in ("default", "arm_low", "gripper_around_cup", "grip_beside_cup",
-                            "grip_over_cup", "hover_over_cup"):
+                            "grip_over_cup", "hover_over_cup", "empty_at_slot"):
             xy = [0.5 * (lo + hi) + random_state.uniform(-0.5, 0.5) * self.cup_spread * (hi - lo)
                   for lo, hi in self.CUP_RANGE]
             self.cup.set_cup_pose(physics, [*xy, 0.0])
@@ -79,6 +79,10 @@ class CoffeeTask(AvidTask):
                 ee = self._beside_cup_start(np.asarray(xy), random_state)
             elif self.setting in ("grip_over_cup", "hover_over_cup"):
                 ee = self._over_cup_start(np.asarray(xy), random_state)
+            elif self.setting == "empty_at_slot":
+                # the open fingers where cup_over_slot holds the cup, and no cup in them:
+                # what a planner on C_2 brings there after dropping the cup on the way
+                ee = self._over_slot_start(slot, random_state)
         elif self.setting == "cup_in_gripper":
             ee = np.array([random_state.uniform(-0.1, 0.08), random_state.uniform(-0.12, 0.04),
                            random_state.uniform(0.1, 0.18)])
