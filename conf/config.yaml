@@ -169,6 +169,11 @@ diagnose:
   # robot frame, labelled by the simulator's labels of the frames they predict: the planner
   # scores imagined latents, not encoded ones (0: none; docs/diagnose.md)
   imagined_labels: 0
+  # rung 2 only: rounds of Algorithm 1's refinement for the stage classifiers, the simulator
+  # as the oracle: each round plays refine_trials trials on seeds of its own (90000+),
+  # labels every frame where a C_stage passes alpha by the stage's predicate and refits
+  refine: 0
+  refine_trials: 10
   # rung 2 only: null, or a weight w > 0 that adds w * log C_up to every planning reward,
   # C_up a privileged classifier of "the cup has not fallen over", so a rollout that knocks
   # the cup over costs the planner something (C_stage alone scores it as a standing cup)

@@ -53,6 +53,8 @@ def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
     ("diagnose.start=gripper_around_cup", "privileged rungs only"),
     ("diagnose.imagined_labels=-1", "diagnose.imagined_labels"),
     ("diagnose.imagined_labels=two", "diagnose.imagined_labels"),
+    ("diagnose.refine=-1", "diagnose.refine"),
+    ("diagnose.refine_trials=0", "diagnose.refine_trials"),
 ])
 def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
                                                 match: str) -> None:
@@ -509,6 +511,37 @@ def test_rung_two_trains_its_classifiers_on_imagined_latents_when_asked(tmp_path
             if r["rung"] == "privileged_reward"][0]
     assert rung["explain"]["imagined_labels"] == 2
     assert len(rung["explain"]["held_out_imagined_pr"]) == 3
+
+
+def test_rung_two_refines_its_stage_classifiers_on_the_planners_passes(tmp_path):
+    """diagnose.refine: Algorithm 1's refinement with the simulator as the oracle; each pass
+    of a C_stage is labelled by the predicate and the classifiers are refit on them."""
+    out = run_job(ladder_cfg(tmp_path, "task=coffee", "diagnose.rungs=[privileged_reward]",
+                             "diagnose.trials=1", "diagnose.refine=2",
+                             "diagnose.refine_trials=1"))
+    rung = [r for r in json.loads((tmp_path / "run" / "ladder.json").read_text())
+            if r["rung"] == "privileged_reward"][0]
+    rounds = rung["explain"]["refine"]
+    assert [r["round"] for r in rounds] == [1, 2]
+    assert all(0 <= r["truly"] <= r["passes"] for r in rounds)
+    assert "refined on the planner's passes" in Path(out["report"]).read_text()
+
+
+def test_pass_recorder_labels_each_pass_by_the_stages_predicate():
+    import torch
+
+    from avid_rl.diagnostics.ladder import PassRecorder
+
+    class Scored(_StillPolicy):
+        def prob(self, pixels, state, stage):
+            return 0.9 if stage == 2 else 0.1
+
+    rec = PassRecorder(Scored(), alpha=0.8)
+    frame = torch.zeros(4, 4, 3, dtype=torch.uint8)
+    for predicates in ([True, False, False], [True, True, False]):
+        for stage in (1, 2):
+            rec.prob(frame, {"predicates": torch.tensor(predicates)}, stage)
+    assert [(s, held) for s, _, held in rec.passes] == [(2, False), (2, True)]
 
 
 class _StillPolicy:

@@ -147,6 +147,23 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     elif int(d.get("waypoint_refine", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_refine refines the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
+    refine = d.get("refine", 0)
+    if refine is None:
+        refine = 0
+    if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 10:
+        raise ValueError(f"diagnose.refine={refine!r}: rounds of refining rung 2's stage "
+                         f"classifiers on the planner's passes, an int in [0, 10]")
+    refine_trials = d.get("refine_trials", 10)
+    if (not isinstance(refine_trials, int) or isinstance(refine_trials, bool)
+            or not 1 <= refine_trials <= 1000):
+        raise ValueError(f"diagnose.refine_trials={refine_trials!r}: trials per refinement "
+                         f"round, an int in [1, 1000]")
+    if refine and d.get("guard") is not None:
+        raise ValueError(f"diagnose.refine={refine} refits the stage classifiers the guard "
+                         f"wraps; drop one of them")
+    if refine and "privileged_reward" not in rungs:
+        raise ValueError(f"diagnose.refine={refine} refines rung 2's classifiers only; add "
+                         f"privileged_reward to diagnose.rungs or drop it")
     imagined = d.get("imagined_labels", 0)
     if imagined is None:
         imagined = 0
@@ -761,10 +778,13 @@ def imagined_latents(world_model: torch.nn.Module, frames: Any, encode: Callable
 
 
 def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable,
-                           world_model: torch.nn.Module | None = None) -> Any:
+                           world_model: torch.nn.Module | None = None,
+                           mined: list[tuple[int, torch.Tensor, bool]] | None = None) -> Any:
     """C_0..C_S trained on the simulator's stage labels of robot frames (diagnostic only);
     with ``diagnose.imagined_labels = k`` also on the ``world_model``'s imagined latents
-    (:func:`imagined_latents`), labelled by the real frames they predict."""
+    (:func:`imagined_latents`), labelled by the real frames they predict; ``mined``: the
+    planner's pass frames (stage, pixels, whether the stage held), as
+    :func:`refine_stages` labels them."""
     from avid_rl.runs.components import build_classifiers
 
     clf = build_classifiers(cfg)
@@ -789,6 +809,11 @@ def privileged_classifiers(cfg: DictConfig, frames: Any, encode: Callable,
             clf.add_positives(s, pixels[approach], soft[approach, s])
         if len(neg):
             clf.add_negatives(s, pixels[neg])
+    for stage, px, held in mined or []:
+        if held:
+            clf.add_positives(stage, px.unsqueeze(0))
+        else:
+            clf.add_negatives(stage, px.unsqueeze(0))
     extra = None
     k = int(cfg.diagnose.get("imagined_labels", 0) or 0)
     if k:
@@ -873,6 +898,59 @@ def refine_waypoints(cfg: DictConfig, env: Any, policy: WaypointStagePolicy, tra
     return history
 
 
+STAGE_REFINE_SEED = 90000  # stage refinement round r plays 90000 + 1000 r + trial
+
+
+class PassRecorder:
+    """A rung-2 policy, unchanged, that keeps a copy of every frame where its C_stage
+    passes α, with whether the stage truly holds there (the simulator's predicate): the
+    frames Algorithm 1 would ask the person about, answered by the simulator."""
+
+    def __init__(self, policy: Any, alpha: float) -> None:
+        self.policy, self.alpha = policy, float(alpha)
+        self.passes: list[tuple[int, torch.Tensor, bool]] = []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def reseed(self, seed: int) -> None:
+        self.policy.reseed(seed)
+
+    def prob(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> float:
+        p = float(self.policy.prob(pixels, state, stage))
+        if p > self.alpha and int(stage) >= 1:
+            held = bool(torch.as_tensor(state["predicates"]).reshape(-1)[int(stage) - 1])
+            self.passes.append((int(stage), torch.as_tensor(pixels).clone(), held))
+        return p
+
+    def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        return self.policy.act(pixels, state, stage)
+
+
+def refine_stages(cfg: DictConfig, env: Any, policy: Any, rebuild: Callable[[list], Any],
+                  rounds: int, trials: int) -> list[dict[str, int]]:
+    """Algorithm 1's online refinement for rung 2's stage classifiers, the simulator as the
+    oracle: each round plays ``trials`` trials on seeds of its own; every frame where a
+    C_stage passes α is labelled by the stage's predicate (a positive where it holds, a
+    negative where not), and ``rebuild(all mined so far)`` refits the classifiers, which
+    the policy then plans and stops with. Returns per round the passes and the true ones."""
+    from avid_rl.learning.evaluate import run_policy_trial
+
+    algo = _ladder_algorithm(cfg)
+    mined: list[tuple[int, torch.Tensor, bool]] = []
+    history = []
+    for r in range(rounds):
+        recorder = PassRecorder(policy, float(cfg.algorithm.alpha))
+        for t in tqdm(range(trials), desc=f"ladder: refine the stages, round {r + 1}",
+                      leave=False):
+            run_policy_trial(env, recorder, algo, STAGE_REFINE_SEED + 1000 * r + t, trial=t)
+        history.append({"round": r + 1, "passes": len(recorder.passes),
+                        "truly": sum(held for _, _, held in recorder.passes)})
+        mined += recorder.passes
+        policy.classifiers = rebuild(mined)
+    return history
+
+
 def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict[str, Any]]:
     from avid_rl.runs.components import build_planner
 
@@ -950,6 +1028,15 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         explain["waypoint"] = {"names": waypoints, "held_out_pr": held_pr,
                                "placed_frames": n_placed, "counts": policy.counts,
                                "refined": refined}
+    stage_rounds = int(cfg.diagnose.get("refine", 0) or 0)
+    explain["refine"] = (refine_stages(
+        cfg, env, policy, lambda mined: privileged_classifiers(
+            cfg, train, model.encode, world_model, mined),
+        stage_rounds, int(cfg.diagnose.get("refine_trials", 10))) if stage_rounds else [])
+    if stage_rounds:  # the held-out figures of the classifiers the evaluation uses
+        clf = policy.classifiers
+        pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
+        pr_imagined = precision_recall_table(clf.prob, z_imagined, labels_imagined, alpha)
     tracked = ClosestToCup(policy, alpha) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
@@ -979,6 +1066,10 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                 for h in explain["waypoint"]["refined"]) + ")"
         text += (f"; waypoints {' -> '.join(waypoints)} before stage {policy.stage}, {how}"
                  f"{extra}, passed at C_waypoint > {policy.alpha:g}: {legs}")
+    if explain["refine"]:
+        text += "; stage classifiers refined on the planner's passes, the simulator as the " \
+                "oracle (" + ", ".join(f"round {h['round']}: {h['truly']} of {h['passes']} " \
+                                       f"true" for h in explain["refine"]) + ")"
     if guard is not None:
         g = explain["guard"]
         caught, alarms = (("–" if v is None else f"{v:.0%}")
