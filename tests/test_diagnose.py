@@ -55,11 +55,12 @@ def test_smoke_ladder_writes_table_csv_and_plot(tmp_path: Path) -> None:
     ("diagnose.imagined_labels=two", "diagnose.imagined_labels"),
     ("diagnose.refine=-1", "diagnose.refine"),
     ("diagnose.refine_trials=0", "diagnose.refine_trials"),
+    ("diagnose.refine=1 diagnose.guard=1.0", "diagnose.guard wraps"),
 ])
 def test_bad_ladder_config_fails_before_writing(tmp_path: Path, override: str,
                                                 match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        run_job(ladder_cfg(tmp_path, override))
+        run_job(ladder_cfg(tmp_path, *override.split()))
     assert not (tmp_path / "run").exists() and not (tmp_path / "cache").exists()
 
 

@@ -158,9 +158,10 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             or not 1 <= refine_trials <= 1000):
         raise ValueError(f"diagnose.refine_trials={refine_trials!r}: trials per refinement "
                          f"round, an int in [1, 1000]")
-    if refine and d.get("guard") is not None:
-        raise ValueError(f"diagnose.refine={refine} refits the stage classifiers the guard "
-                         f"wraps; drop one of them")
+    for wrapper in ("guard", "waypoint_weight"):
+        if refine and d.get(wrapper) is not None:
+            raise ValueError(f"diagnose.refine={refine} refits the stage classifiers that "
+                             f"diagnose.{wrapper} wraps; drop one of them")
     if refine and "privileged_reward" not in rungs:
         raise ValueError(f"diagnose.refine={refine} refines rung 2's classifiers only; add "
                          f"privileged_reward to diagnose.rungs or drop it")
