@@ -121,16 +121,10 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             raise ValueError(f"diagnose.waypoint_frames={frames!r}: how many frames with the "
                              f"fingers placed near the cup to add to the waypoints' "
                              f"classifiers, an int >= 0")
-        rounds = d.get("waypoint_refine", 0)
-        if not isinstance(rounds, int) or isinstance(rounds, bool) or not 0 <= rounds <= 10:
-            raise ValueError(f"diagnose.waypoint_refine={rounds!r}: rounds of refining the "
-                             f"waypoints' classifiers on the planner's passes, an int in "
-                             f"[0, 10] (each round has 1,000 seeds of its own from 80000)")
-        refine_trials = d.get("waypoint_refine_trials", 10)
-        if (not isinstance(refine_trials, int) or isinstance(refine_trials, bool)
-                or not 1 <= refine_trials <= 1000):
-            raise ValueError(f"diagnose.waypoint_refine_trials={refine_trials!r}: trials per "
-                             f"refinement round, an int in [1, 1000]")
+        rounds = _int_in(d, "waypoint_refine", 0, 0, 10,
+                         "rounds of refining the waypoints' classifiers on the planner's "
+                         "passes (each round has 1,000 seeds of its own from 80000)")
+        _int_in(d, "waypoint_refine_trials", 10, 1, 1000, "trials per refinement round")
         if rounds and weight is not None:
             raise ValueError(f"diagnose.waypoint_refine={rounds} refines the legs' pass test; "
                              f"with diagnose.waypoint_weight={weight!r} nothing passes a "
@@ -147,17 +141,9 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     elif int(d.get("waypoint_refine", 0) or 0) > 0:
         raise ValueError("diagnose.waypoint_refine refines the waypoints' classifiers; name "
                          "a waypoint (diagnose.waypoint=at_cup) or drop it")
-    refine = d.get("refine", 0)
-    if refine is None:
-        refine = 0
-    if not isinstance(refine, int) or isinstance(refine, bool) or not 0 <= refine <= 10:
-        raise ValueError(f"diagnose.refine={refine!r}: rounds of refining rung 2's stage "
-                         f"classifiers on the planner's passes, an int in [0, 10]")
-    refine_trials = d.get("refine_trials", 10)
-    if (not isinstance(refine_trials, int) or isinstance(refine_trials, bool)
-            or not 1 <= refine_trials <= 1000):
-        raise ValueError(f"diagnose.refine_trials={refine_trials!r}: trials per refinement "
-                         f"round, an int in [1, 1000]")
+    refine = _int_in(d, "refine", 0, 0, 10,
+                     "rounds of refining rung 2's stage classifiers on the planner's passes")
+    _int_in(d, "refine_trials", 10, 1, 1000, "trials per refinement round")
     for wrapper in ("guard", "waypoint_weight"):
         if refine and d.get(wrapper) is not None:
             raise ValueError(f"diagnose.refine={refine} refits the stage classifiers that "
@@ -165,13 +151,9 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
     if refine and "privileged_reward" not in rungs:
         raise ValueError(f"diagnose.refine={refine} refines rung 2's classifiers only; add "
                          f"privileged_reward to diagnose.rungs or drop it")
-    imagined = d.get("imagined_labels", 0)
-    if imagined is None:
-        imagined = 0
-    if not isinstance(imagined, int) or isinstance(imagined, bool) or not 0 <= imagined <= 16:
-        raise ValueError(f"diagnose.imagined_labels={imagined!r}: how many steps of the world "
-                         f"model's imagined rollouts rung 2's classifiers also train on, an "
-                         f"int in [0, 16] (0: none)")
+    imagined = _int_in(d, "imagined_labels", 0, 0, 16,
+                       "how many steps of the world model's imagined rollouts rung 2's "
+                       "classifiers also train on (0: none)")
     if imagined and "privileged_reward" not in rungs:
         raise ValueError(f"diagnose.imagined_labels={imagined} trains rung 2's classifiers "
                          f"only; add privileged_reward to diagnose.rungs or drop it")
@@ -190,6 +172,15 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             f"diagnose.from_run={str(from_run)!r} has no trained components (no "
             f"train/checkpoint.pt): point it at a finished main-job run folder or drop it")
     return rungs, from_run
+
+
+def _int_in(d: Any, key: str, default: int, lo: int, hi: int, meaning: str) -> int:
+    """``diagnose.<key>`` (null: ``default``) checked to be an int in [lo, hi]."""
+    value = d.get(key, default)
+    value = default if value is None else value
+    if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+        raise ValueError(f"diagnose.{key}={value!r}: {meaning}, an int in [{lo}, {hi}]")
+    return value
 
 
 def _ladder_algorithm(cfg: DictConfig) -> Any:
