@@ -525,6 +525,9 @@ def test_rung_two_refines_its_stage_classifiers_on_the_planners_passes(tmp_path)
     rounds = rung["explain"]["refine"]
     assert [r["round"] for r in rounds] == [1, 2]
     assert all(0 <= r["truly"] <= r["passes"] for r in rounds)
+    for r in rounds:  # the per-stage counts add up to the round's
+        assert sum(n for n, _ in r["by_stage"].values()) == r["passes"]
+        assert sum(t for _, t in r["by_stage"].values()) == r["truly"]
     assert "refined on the planner's passes" in Path(out["report"]).read_text()
 
 

@@ -936,8 +936,13 @@ def refine_stages(cfg: DictConfig, env: Any, policy: Any, rebuild: Callable[[lis
         for t in tqdm(range(trials), desc=f"ladder: refine the stages, round {r + 1}",
                       leave=False):
             run_policy_trial(env, recorder, algo, STAGE_REFINE_SEED + 1000 * r + t, trial=t)
+        stages = sorted({stage for stage, _, _ in recorder.passes})
         history.append({"round": r + 1, "passes": len(recorder.passes),
-                        "truly": sum(held for _, _, held in recorder.passes)})
+                        "truly": sum(held for _, _, held in recorder.passes),
+                        "by_stage": {s: [sum(st == s for st, _, _ in recorder.passes),
+                                         sum(st == s and held
+                                             for st, _, held in recorder.passes)]
+                                     for s in stages}})
         mined += recorder.passes
         policy.classifiers = rebuild(mined)
     return history
@@ -1060,8 +1065,11 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
                  f"{extra}, passed at C_waypoint > {policy.alpha:g}: {legs}")
     if explain["refine"]:
         text += "; stage classifiers refined on the planner's passes, the simulator as the " \
-                "oracle (" + ", ".join(f"round {h['round']}: {h['truly']} of {h['passes']} " \
-                                       f"true" for h in explain["refine"]) + ")"
+                "oracle (" + ", ".join(
+                    f"round {h['round']}: " + (" ".join(
+                        f"C{s} {t} of {n} true" for s, (n, t) in h["by_stage"].items())
+                        or "no passes")
+                    for h in explain["refine"]) + ")"
     if guard is not None:
         g = explain["guard"]
         caught, alarms = (("–" if v is None else f"{v:.0%}")
