@@ -154,6 +154,14 @@ def main() -> None:
         return torch.stack(out_)
 
     @torch.no_grad()
+    def log_std(z0: torch.Tensor, actions: torch.Tensor) -> float:
+        """The model's doubt about a plan: the sum over its imagined steps of the mean log
+        std of p(s_{t+1} | s_t, a_t) (what ``planner.uncertainty_cost`` charges)."""
+        z = imagine(z0, actions)
+        before = torch.cat([z0.reshape(1, -1), z[:-1]])
+        return float(wm.dynamics(before, actions)[1].log().mean(-1).sum())
+
+    @torch.no_grad()
     def score(z0: torch.Tensor, actions: torch.Tensor) -> float:
         r = reward(imagine(z0, actions))
         return float(r[-1] if last_only else r.sum())
@@ -221,6 +229,8 @@ def main() -> None:
                 "cem_true_passes": int(((cem_real > alpha) & cem_holds).sum()),
                 "cem_false_passes": int(((cem_real > alpha) & ~cem_holds).sum()),
                 "scripted_imagined_mean": float(prob(imagine(z[t], ahead)).mean()),
+                "cem_log_std": log_std(z[t], cem_actions),
+                "scripted_log_std": log_std(z[t], ahead),
                 "scripted_real_mean": float(real[t + 1:t + 1 + length].mean())})
         along.append(steps)
         row["release_beats_scripted"] = sum(s["release"] > s["scripted"] for s in steps)
@@ -286,6 +296,11 @@ def main() -> None:
           f"{np.median([s['cem_real_mean'] for s in flat]):.3f}; the scripted continuation "
           f"{np.median([s['scripted_imagined_mean'] for s in flat]):.3f} / "
           f"{np.median([s['scripted_real_mean'] for s in flat]):.3f}")
+    print(f"the model's doubt (sum of the mean log std of its dynamics over the {length} "
+          f"steps), median: the CEM's plan {np.median([s['cem_log_std'] for s in flat]):.2f}, "
+          f"the scripted continuation {np.median([s['scripted_log_std'] for s in flat]):.2f}; "
+          f"the CEM's is the larger at "
+          f"{sum(s['cem_log_std'] > s['scripted_log_std'] for s in flat)} of {total} steps")
     with_pass = [s for s in flat if s["cem_true_passes"] + s["cem_false_passes"]]
     print(f"the CEM's plan played from the carry's states: C_{goal} > α on some frame from "
           f"{len(with_pass)} of {total} states, with the stage holding on one of them from "

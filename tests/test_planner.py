@@ -302,3 +302,25 @@ def test_grip_hold_keeps_the_grip_until_the_plan_clearly_asks_for_the_other() ->
             LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A, grip_hold=bad)
     with pytest.raises(ValueError, match="grip_dim=7"):
         LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A, grip_dim=7)
+
+
+def test_uncertainty_cost_steers_the_plan_away_from_what_the_model_is_unsure_of() -> None:
+    """planner.uncertainty_cost: the reward favours a[0] > 0 a little, but there the model's
+    dynamics std is large; with the cost the plan takes a[0] < 0, where it is sure."""
+    model = linear_world_model()
+    lin = model.dynamics_net.std_net[0]
+    with torch.no_grad():
+        lin.weight.zero_()
+        lin.weight[:, D] = 5.0  # std rises with the first action dimension
+        lin.bias.zero_()
+    first = {}
+    for cost in (0.0, 1.0):
+        cem = LatentCEM(model, lambda z: z[..., 0], action_dim=A, horizon=3, num_candidates=200,
+                        num_elites=20, iterations=5, seed=0, uncertainty_cost=cost)
+        first[cost] = float(cem.plan(torch.zeros(1, D))[0, 0, 0])
+    assert first[0.0] > 0.5 and first[1.0] < -0.5, first
+    for bad in (-1.0, True, "high"):
+        with pytest.raises(ValueError, match="uncertainty_cost"):
+            LatentCEM(model, lambda z: z.sum(-1), action_dim=A, uncertainty_cost=bad)
+    with pytest.raises(ValueError, match="needs a model with dynamics"):
+        LatentCEM(LinearDynamics(), lambda z: z.sum(-1), action_dim=A, uncertainty_cost=1.0)

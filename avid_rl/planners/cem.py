@@ -118,6 +118,11 @@ class LatentCEM(LatentPlannerBase):
             stays held into stage 2) and forgotten at ``reseed``, each evaluation trial's
             start; Algorithm 1's attempts do not reseed, so there it carries over.
         grip_dim: which action dimension is the grip (default: the last).
+        uncertainty_cost: subtracted from each candidate's score times the sum over its
+            imagined steps of the mean log std of the model's ``dynamics`` (its p(s'|s, a)),
+            so plans that lean on what the model is unsure of pay for it: a guard against
+            the search exploiting the model's errors (``docs/diagnose.md``; 0 = none; needs
+            a model with ``dynamics(latent, action) -> (mean, std)``).
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -130,11 +135,19 @@ class LatentCEM(LatentPlannerBase):
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
                  compile: bool = False, seed: int | None = None,
                  action_cost: float = 0.0, grip_hold: float = 0.0,
-                 grip_dim: int = -1) -> None:
+                 grip_dim: int = -1, uncertainty_cost: float = 0.0) -> None:
         super().__init__(model, action_dim, in_key, out_key)
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
         self.action_cost = float(action_cost)
+        if (isinstance(uncertainty_cost, bool) or not isinstance(uncertainty_cost, (int, float))
+                or not uncertainty_cost >= 0):
+            raise ValueError(f"uncertainty_cost must be a number >= 0 (0 = none), got "
+                             f"{uncertainty_cost!r}")
+        if uncertainty_cost and not callable(getattr(model, "dynamics", None)):
+            raise ValueError("uncertainty_cost needs a model with dynamics(latent, action) -> "
+                             "(mean, std)")
+        self.uncertainty_cost = float(uncertainty_cost)
         if (isinstance(grip_hold, bool) or not isinstance(grip_hold, (int, float))
                 or not 0.0 <= grip_hold <= 1.0):
             raise ValueError(f"grip_hold must be in [0, 1] (the plan's grip command that "
@@ -340,6 +353,9 @@ class LatentCEM(LatentPlannerBase):
             scores = self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3))
             if self.action_cost:
                 scores = scores - self.action_cost * actions.square().sum((-1, -2))
+            if self.uncertainty_cost:
+                scores = scores - self.uncertainty_cost * self._log_std(
+                    z0, actions.view(B * N, H, A), latents).view(B, N)
             elite_idx = scores.topk(K, dim=1).indices  # [B, K]
             elites = actions.gather(1, elite_idx[:, :, None, None].expand(B, K, H, A))
             mean = elites.mean(1)
@@ -348,6 +364,17 @@ class LatentCEM(LatentPlannerBase):
         self._prev_plan = plan.clone()
         self.last_plan = plan
         return plan
+
+    def _log_std(self, z0: torch.Tensor, actions: torch.Tensor, latents: torch.Tensor
+                 ) -> torch.Tensor:
+        """Per rollout ``[M]``: the sum over its steps of the mean log std of the model's
+        p(s_{t+1} | s_t, a_t), at the imagined latents ``latents [L, M, D]`` from ``z0``."""
+        L, M, D = latents.shape
+        before = torch.cat([z0.unsqueeze(0), latents[:-1]])  # s_t of each step t
+        taken = actions.repeat_interleave(self.action_repeat, 1).transpose(0, 1)  # [L, M, A]
+        _, std = self.model.dynamics(before.reshape(L * M, D),
+                                     taken.reshape(L * M, -1).to(before))
+        return std.log().mean(-1).view(L, M).sum(0)
 
     def act(self, latent: torch.Tensor) -> torch.Tensor:
         """First action of a fresh plan, or the held action between replans (action repeat)."""

@@ -17,6 +17,8 @@ action_cost: 0.0               # score -= cost * sum of squared actions: hold st
                                # reward is flat (at a goal); docs/diagnose.md
 grip_hold: 0.0                 # > 0: the executed grip keeps its last sign unless the plan
                                # asks for the other by at least this much (docs/diagnose.md)
+uncertainty_cost: 0.0          # > 0: score -= cost * sum over imagined steps of the mean log
+                               # std of the model's dynamics (docs/diagnose.md)
 action_low: -1.0
 action_high: 1.0
 fused: true
