@@ -290,9 +290,7 @@ def collect_all(
             def make_policy(s: int, e: str = embodiment) -> Any:
                 return ScriptedPolicy(cfg.task.name, e, s, noise)
         else:
-            grip_switch = check_grip_switch(d.get("grip_switch"))
-
-            def make_policy(s: int, switch: float | None = grip_switch) -> Any:
+            def make_policy(s: int, switch: float | None = d.get("grip_switch")) -> Any:
                 return SmoothRandomPolicy(np.random.default_rng(s), grip_switch=switch)
         results[name] = _collect(name, envs, make_policy, int(d.episodes), int(d.steps),
                                  base + 100_000 * (offset + 1), out_dir, meta, demos=demos)

@@ -33,6 +33,7 @@ import json
 import logging
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -936,13 +937,11 @@ def refine_stages(cfg: DictConfig, env: Any, policy: Any, rebuild: Callable[[lis
         for t in tqdm(range(trials), desc=f"ladder: refine the stages, round {r + 1}",
                       leave=False):
             run_policy_trial(env, recorder, algo, STAGE_REFINE_SEED + 1000 * r + t, trial=t)
-        stages = sorted({stage for stage, _, _ in recorder.passes})
+        passes = Counter(stage for stage, _, _ in recorder.passes)
+        truly = Counter(stage for stage, _, held in recorder.passes if held)
         history.append({"round": r + 1, "passes": len(recorder.passes),
-                        "truly": sum(held for _, _, held in recorder.passes),
-                        "by_stage": {s: [sum(st == s for st, _, _ in recorder.passes),
-                                         sum(st == s and held
-                                             for st, _, held in recorder.passes)]
-                                     for s in stages}})
+                        "truly": sum(truly.values()),
+                        "by_stage": {s: [passes[s], truly[s]] for s in sorted(passes)}})
         mined += recorder.passes
         policy.classifiers = rebuild(mined)
     return history
@@ -955,13 +954,6 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
     clf = privileged_classifiers(cfg, train, model.encode, world_model)
     held_latents = torch.cat([model.encode(p) for p in held_all.get(keys.PIXELS).split(256)])
     alpha = float(cfg.algorithm.alpha)
-    pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
-    # what the planner scores: the same held-out episodes' imagined latents, 1..L steps on
-    look_ahead = int(cfg.planner.horizon) * int(cfg.planner.get("action_repeat", 1) or 1)
-    z_imagined, labels_imagined, _ = imagined_latents(
-        world_model, held_all, model.encode, look_ahead, torch.Generator().manual_seed(
-            int(cfg.seed)))
-    pr_imagined = precision_recall_table(clf.prob, z_imagined, labels_imagined, alpha)
     wm_err = world_model_error(world_model, data, int(cfg.planner.horizon))
     env = _eval_env(cfg, str(cfg.diagnose.get("start", "default")))
     planner = build_planner(cfg, world_model)
@@ -1030,10 +1022,15 @@ def rung_privileged_reward(cfg: DictConfig, out: Path) -> tuple[EvalResult, dict
         cfg, env, policy, lambda mined: privileged_classifiers(
             cfg, train, model.encode, world_model, mined),
         stage_rounds, int(cfg.diagnose.get("refine_trials", 10))) if stage_rounds else [])
-    if stage_rounds:  # the held-out figures of the classifiers the evaluation uses
+    if stage_rounds:  # the held-out figures are those of the classifiers evaluated
         clf = policy.classifiers
-        pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
-        pr_imagined = precision_recall_table(clf.prob, z_imagined, labels_imagined, alpha)
+    pr = precision_recall_table(clf.prob, held_latents, stage_labels(held_all), alpha)
+    # what the planner scores: the same held-out episodes' imagined latents, 1..L steps on
+    look_ahead = int(cfg.planner.horizon) * int(cfg.planner.get("action_repeat", 1) or 1)
+    z_imagined, labels_imagined, _ = imagined_latents(
+        world_model, held_all, model.encode, look_ahead, torch.Generator().manual_seed(
+            int(cfg.seed)))
+    pr_imagined = precision_recall_table(clf.prob, z_imagined, labels_imagined, alpha)
     tracked = ClosestToCup(policy, alpha) if cfg.task.name in CUP_FIRST_TASKS else None
     result = evaluate_policy(env, tracked or policy, _ladder_algorithm(cfg), out,
                              task=cfg.task.name, desc="ladder: privileged reward")
