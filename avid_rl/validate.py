@@ -85,6 +85,7 @@ def validate_config(cfg: DictConfig) -> None:
     model = _check("world_model.build", lambda: build_world_model(cfg))
     _check("world_model.train", lambda: check_train_config(
         OmegaConf.to_container(cfg.world_model.train, resolve=True)))
+    _check("world_model.build.ensemble", lambda: _ensemble(cfg))
     _check("classifier.build", lambda: build_classifiers(cfg))
     _check("classifier.train", lambda: _classifier_train(cfg))
     _check("instructions", lambda: _instructions(cfg))
@@ -121,6 +122,14 @@ def _classifier_train(cfg: DictConfig) -> None:
     scale = float(OmegaConf.select(cfg, "classifier.train.approach_scale", default=1.0))
     if not 0.0 < scale <= 1.0:
         raise ValueError(f"approach_scale={scale}: must be in (0, 1] (1 = labels decay**k)")
+
+
+def _ensemble(cfg: DictConfig) -> None:
+    members = OmegaConf.select(cfg, "world_model.build.ensemble", default=0)
+    refit = int(OmegaConf.select(cfg, "world_model.train.refit_steps", default=0))
+    if members and not refit:
+        raise ValueError(f"world_model.build.ensemble={members}: the members are fitted by the "
+                         "dynamics refit, so it needs world_model.train.refit_steps > 0")
 
 
 def _instructions(cfg: DictConfig) -> None:

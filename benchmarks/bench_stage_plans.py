@@ -145,13 +145,26 @@ def main() -> None:
         return model.encode(torch.stack(frames))
 
     @torch.no_grad()
-    def imagine(z0: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Imagined latents ``[L, D]`` of ``actions [L, A]`` from ``z0 [D]``."""
+    def imagine(z0: torch.Tensor, actions: torch.Tensor, member: int = 0) -> torch.Tensor:
+        """Imagined latents ``[L, D]`` of ``actions [L, A]`` from ``z0 [D]`` (under the
+        ensemble's head ``member``; 0: the model's own)."""
         z, out_ = z0.reshape(1, -1), []
         for a in actions:
-            z = wm.transition(z, a.reshape(1, -1))
+            z = wm.transition(z, a.reshape(1, -1), member) if member else wm.transition(
+                z, a.reshape(1, -1))
             out_.append(z[0])
         return torch.stack(out_)
+
+    members = int(getattr(wm, "num_members", 1))
+
+    @torch.no_grad()
+    def spread(z0: torch.Tensor, actions: torch.Tensor) -> float | None:
+        """The ensemble's disagreement about a plan: the std of its score over the model's
+        mean-dynamics heads (what ``planner.ensemble_pessimism`` charges); None without."""
+        if members < 2:
+            return None
+        scores = [reward(imagine(z0, actions, k)) for k in range(members)]
+        return float(torch.stack([r[-1] if last_only else r.sum() for r in scores]).std())
 
     @torch.no_grad()
     def log_std(z0: torch.Tensor, actions: torch.Tensor) -> float:
@@ -231,6 +244,8 @@ def main() -> None:
                 "scripted_imagined_mean": float(prob(imagine(z[t], ahead)).mean()),
                 "cem_log_std": log_std(z[t], cem_actions),
                 "scripted_log_std": log_std(z[t], ahead),
+                "cem_spread": spread(z[t], cem_actions),
+                "scripted_spread": spread(z[t], ahead),
                 "scripted_real_mean": float(real[t + 1:t + 1 + length].mean())})
         along.append(steps)
         row["release_beats_scripted"] = sum(s["release"] > s["scripted"] for s in steps)
@@ -301,6 +316,12 @@ def main() -> None:
           f"the scripted continuation {np.median([s['scripted_log_std'] for s in flat]):.2f}; "
           f"the CEM's is the larger at "
           f"{sum(s['cem_log_std'] > s['scripted_log_std'] for s in flat)} of {total} steps")
+    if members > 1:
+        print(f"the ensemble's disagreement (std of the score over its {members} heads), "
+              f"median: the CEM's plan {np.median([s['cem_spread'] for s in flat]):.2f}, the "
+              f"scripted continuation {np.median([s['scripted_spread'] for s in flat]):.2f}; "
+              f"the CEM's is the larger at "
+              f"{sum(s['cem_spread'] > s['scripted_spread'] for s in flat)} of {total} steps")
     with_pass = [s for s in flat if s["cem_true_passes"] + s["cem_false_passes"]]
     print(f"the CEM's plan played from the carry's states: C_{goal} > α on some frame from "
           f"{len(with_pass)} of {total} states, with the stage holding on one of them from "

@@ -324,3 +324,32 @@ def test_uncertainty_cost_steers_the_plan_away_from_what_the_model_is_unsure_of(
             LatentCEM(model, lambda z: z.sum(-1), action_dim=A, uncertainty_cost=bad)
     with pytest.raises(ValueError, match="needs a model with dynamics"):
         LatentCEM(LinearDynamics(), lambda z: z.sum(-1), action_dim=A, uncertainty_cost=1.0)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_ensemble_pessimism_steers_the_plan_to_where_the_members_agree(fused: bool) -> None:
+    """planner.ensemble_pessimism: the model's own head says a[0] raises the reward, its
+    ensemble member says it lowers it; on the own head alone the plan takes a[0] > 0, with
+    the members' mean - std it leaves a[0] near 0, where they agree."""
+    model = linear_world_model()
+    member = WorldModel(latent_dim=D, action_dim=A, image_size=16, channels=4,
+                        dynamics_hidden=[], ensemble=1).eval()
+    member.load_state_dict(model.state_dict(), strict=False)
+    with torch.no_grad():
+        lin = member.dynamics_members[0][0]
+        lin.weight.copy_(member.dynamics_net.mean_net[0].weight)
+        lin.bias.zero_()
+        lin.weight[0, D] = -GAIN  # member 1: a[0] moves z[0] the other way
+    first = {}
+    for beta in (None, 1.0):
+        cem = LatentCEM(member, lambda z: z[..., 0] + 0.1 * z[..., 1], action_dim=A, horizon=3,
+                        num_candidates=200, num_elites=20, iterations=5, seed=0, fused=fused,
+                        ensemble_pessimism=beta)
+        first[beta] = cem.plan(torch.zeros(1, D))[0, 0]
+    assert float(first[None][0]) > 0.5 and abs(float(first[1.0][0])) < 0.3, first
+    assert float(first[1.0][1]) > 0.5  # where the members agree, the reward still steers
+    for bad in (-1.0, True, "high"):
+        with pytest.raises(ValueError, match="ensemble_pessimism must be"):
+            LatentCEM(member, lambda z: z.sum(-1), action_dim=A, ensemble_pessimism=bad)
+    with pytest.raises(ValueError, match="needs a world model with an ensemble"):
+        LatentCEM(model, lambda z: z.sum(-1), action_dim=A, ensemble_pessimism=0.0)

@@ -194,6 +194,36 @@ def test_online_fine_tuning_keeps_the_proprio_targets(squares, tmp_path: Path) -
     assert keys.model_columns(frames.exclude(keys.STATE)) == list(keys.MODEL_KEYS)
 
 
+def test_ensemble_members_fit_on_their_own_bootstrap_and_survive_a_checkpoint(
+        squares, tmp_path: Path) -> None:
+    """world_model.build.ensemble: the refit fits every member from its own initialisation,
+    so each rolls the latents out about as well as the model's own head, yet they differ;
+    a checkpoint keeps them."""
+    torch.manual_seed(0)
+    m = WorldModel(**SMALL, ensemble=2)
+    untrained = [p.detach().clone() for p in m.dynamics_members.parameters()]
+    metrics = train_world_model(m, squares, {**TRAIN, "refit_steps": 150, "refit_horizon": 4},
+                                tmp_path)
+    assert m.num_members == 3 and m.config["ensemble"] == 2
+    trained = list(m.dynamics_members.parameters())
+    assert not any(torch.equal(a, b) for a, b in zip(untrained, trained, strict=True))
+    errors = [metrics["refit_rel_error"], metrics["member_1_refit_rel_error"],
+              metrics["member_2_refit_rel_error"]]
+    assert max(errors) < 3 * min(errors), errors
+    loaded = load_world_model(tmp_path / "world_model.pt")
+    z, a = torch.randn(5, SMALL["latent_dim"]), torch.randn(5, 4)
+    with torch.no_grad():
+        steps = [loaded.transition(z, a, k) for k in range(3)]
+        assert torch.allclose(steps[2], m.transition(z, a, 2))
+    assert not torch.allclose(steps[1], steps[2])
+    assert "ensemble" not in WorldModel(**SMALL).config  # absent at 0: old checkpoints match
+    with pytest.raises(ValueError, match="member 3 is not one"):
+        loaded.transition(z, a, 3)
+    for bad in (-1, True, 1.5):
+        with pytest.raises(ValueError, match="ensemble must be an int"):
+            WorldModel(**SMALL, ensemble=bad)
+
+
 def test_online_fine_tuning_refits_in_proportion(squares, tmp_path: Path, monkeypatch) -> None:
     """Algorithm 1's retraining runs the ELBO, whose one-step fit would undo a refit of the
     mean dynamics, so it refits too, for the pre-training's share of refit steps."""

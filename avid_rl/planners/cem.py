@@ -123,6 +123,12 @@ class LatentCEM(LatentPlannerBase):
             so plans that lean on what the model is unsure of pay for it: a guard against
             the search exploiting the model's errors (``docs/diagnose.md``; 0 = none; needs
             a model with ``dynamics(latent, action) -> (mean, std)``).
+        ensemble_pessimism: ``None`` (default) rolls the candidates out under the model's
+            own mean dynamics. A number β >= 0 rolls every candidate out under each of the
+            model's ``num_members`` mean-dynamics heads (``WorldModel(ensemble=K)``: K + 1
+            heads, K + 1 times the rollouts) and scores it by the members' mean return minus
+            β times their std: a plan the heads disagree about, one that leans on where
+            the data left the model open, pays for it (PETS-style; ``docs/diagnose.md``).
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -135,7 +141,8 @@ class LatentCEM(LatentPlannerBase):
                  out_key: str = keys.ACTION, fused: bool = True, matmul_dtype: str = "float32",
                  compile: bool = False, seed: int | None = None,
                  action_cost: float = 0.0, grip_hold: float = 0.0,
-                 grip_dim: int = -1, uncertainty_cost: float = 0.0) -> None:
+                 grip_dim: int = -1, uncertainty_cost: float = 0.0,
+                 ensemble_pessimism: float | None = None) -> None:
         super().__init__(model, action_dim, in_key, out_key)
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
@@ -148,6 +155,17 @@ class LatentCEM(LatentPlannerBase):
             raise ValueError("uncertainty_cost needs a model with dynamics(latent, action) -> "
                              "(mean, std)")
         self.uncertainty_cost = float(uncertainty_cost)
+        if ensemble_pessimism is not None:
+            if (isinstance(ensemble_pessimism, bool)
+                    or not isinstance(ensemble_pessimism, (int, float))
+                    or not ensemble_pessimism >= 0):
+                raise ValueError(f"ensemble_pessimism must be null (the model's own dynamics) "
+                                 f"or a number >= 0, got {ensemble_pessimism!r}")
+            if int(getattr(model, "num_members", 1)) < 2:
+                raise ValueError("ensemble_pessimism needs a world model with an ensemble of "
+                                 "mean dynamics (world_model.build.ensemble >= 1)")
+            ensemble_pessimism = float(ensemble_pessimism)
+        self.ensemble_pessimism = ensemble_pessimism
         if (isinstance(grip_hold, bool) or not isinstance(grip_hold, (int, float))
                 or not 0.0 <= grip_hold <= 1.0):
             raise ValueError(f"grip_hold must be in [0, 1] (the plan's grip command that "
@@ -215,14 +233,18 @@ class LatentCEM(LatentPlannerBase):
             return torch.bfloat16 if torch.cuda.is_bf16_supported() else like.dtype
         return torch.bfloat16 if torch.ops.mkldnn._is_mkldnn_bf16_supported() else like.dtype
 
-    def _weights(self, dtype: torch.dtype) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Transposed (weight, bias) of the mean MLP in the matmul dtype, once per plan."""
-        linears, _, _ = _fusable_mlp(self.model)
+    def _weights(self, dtype: torch.dtype, member: int = 0
+                 ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Transposed (weight, bias) of the mean MLP (of ensemble ``member``) in the matmul
+        dtype, once per plan."""
+        linears = (_fusable_mlp(self.model)[0] if member == 0
+                   else list(self.model.mean_net(member)[0::2]))
         return [(lin.weight.t().to(dtype), lin.bias.to(dtype)) for lin in linears]
 
 
     def _rollout(self, z0: torch.Tensor, actions: torch.Tensor, out: torch.Tensor,
-                 wts: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> torch.Tensor:
+                 wts: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+                 member: int = 0) -> torch.Tensor:
         """Mean-dynamics rollout. ``z0 [M, D]``, ``actions [M, H, A]`` -> ``out [L, M, D]``.
 
         The fused path splits layer 1 into its latent and action halves (two ``addmm``s
@@ -230,20 +252,22 @@ class LatentCEM(LatentPlannerBase):
         copied) and writes every layer with ``addmm(out=...)`` + an in-place activation into
         preallocated buffers; ``z_{t+1}`` is written straight into ``out[t]``. With a
         bfloat16 matmul dtype the latents themselves stay float32 (only the MLP runs in bf16),
-        so residual steps do not accumulate bf16 rounding.
+        so residual steps do not accumulate bf16 rounding. ``member`` picks the ensemble's
+        head (0: the model's own; the fused path takes its weights in ``wts``).
         """
         r = self.action_repeat
         L = out.shape[0]
         if not self.fused:
             z = z0
             for t in range(L):
-                z = self.model.transition(z, actions[:, t // r])
+                z = (self.model.transition(z, actions[:, t // r], member) if member
+                     else self.model.transition(z, actions[:, t // r]))
                 out[t] = z
             return out
         _, act_mods, residual = _fusable_mlp(self.model)
         acts = [_INPLACE[type(m)] for m in act_mods]
         if wts is None:
-            wts = self._weights(z0.dtype)
+            wts = self._weights(z0.dtype, member)
         mm_dtype = wts[0][0].dtype
         if (mm_dtype == torch.bfloat16 and z0.device.type == "cpu"
                 and all(type(m) in _ONEDNN_ATTR for m in act_mods) and _onednn_linear_available()):
@@ -339,7 +363,10 @@ class LatentCEM(LatentPlannerBase):
         latents = self._buf("latents", (L, B * N, D), latent)
         z0 = latent.unsqueeze(1).expand(B, N, D).reshape(B * N, D)
         low, high = self.action_low.to(latent), self.action_high.to(latent)
-        wts = self._weights(self._matmul_dtype(latent)) if self.fused else None
+        members = (range(self.model.num_members - 1, -1, -1)  # member 0 last: its latents
+                   if self.ensemble_pessimism is not None else (0,))  # stay for the costs
+        wts = ({k: self._weights(self._matmul_dtype(latent), k) for k in members}
+               if self.fused else dict.fromkeys(members))
         if latent.device.type != "cpu" and self.generator.device != latent.device:
             seed = self.generator.initial_seed()
             self.generator = torch.Generator(latent.device).manual_seed(seed)
@@ -349,8 +376,15 @@ class LatentCEM(LatentPlannerBase):
             if self.keep_mean:
                 actions[:, 0] = mean
             actions.clamp_(low, high)
-            self._rollout_fn(z0, actions.view(B * N, H, A), latents, wts)
-            scores = self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3))
+            per_member = []
+            for k in members:
+                self._rollout_fn(z0, actions.view(B * N, H, A), latents, wts[k], k)
+                per_member.append(self._returns(latents.view(L, B, N, D).permute(1, 2, 0, 3)))
+            if len(per_member) == 1:
+                scores = per_member[0]
+            else:
+                returns = torch.stack(per_member)  # [members, B, N]
+                scores = returns.mean(0) - self.ensemble_pessimism * returns.std(0)
             if self.action_cost:
                 scores = scores - self.action_cost * actions.square().sum((-1, -2))
             if self.uncertainty_cost:

@@ -74,6 +74,8 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "world_model.train.refit_lr": ("world_model.train.refit_steps", 0),
     "planner.grip_hold": ("planner.grip_hold", 0.0),
     "planner.uncertainty_cost": ("planner.uncertainty_cost", 0.0),
+    "planner.ensemble_pessimism": ("planner.ensemble_pessimism", None),
+    "world_model.build.ensemble": ("world_model.build.ensemble", 0),
     "data.robot_random.grip_switch": ("data.robot_random.grip_switch", None),
 }
 

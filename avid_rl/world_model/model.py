@@ -233,7 +233,7 @@ class WorldModel(nn.Module):
                  dynamics_activation: str = "relu", encoder: str = "conv",
                  keypoints: int = 32, coord_channels: bool = False,
                  inverse_head: bool = False, proprio_dim: int = 0,
-                 proprio_head: str = "mlp") -> None:
+                 proprio_head: str = "mlp", ensemble: int = 0) -> None:
         super().__init__()
         if latent_dim < 1 or action_dim < 1:
             raise ValueError("latent_dim and action_dim must be >= 1, "
@@ -260,6 +260,11 @@ class WorldModel(nn.Module):
                                  f"coordinates to the readings: needs 0 < proprio_dim <= "
                                  f"latent_dim ({latent_dim}), got {proprio_dim}")
             self.config["proprio_head"] = "latent"  # absent for mlp, as above
+        if isinstance(ensemble, bool) or not isinstance(ensemble, int) or ensemble < 0:
+            raise ValueError(f"ensemble must be an int >= 0 (extra mean-dynamics heads; 0 = "
+                             f"none), got {ensemble!r}")
+        if ensemble:  # absent at 0, as proprio_dim
+            self.config["ensemble"] = int(ensemble)
         self.latent_dim, self.action_dim, self.image_size = latent_dim, action_dim, image_size
         self.encoder_net = (
             ConvEncoder(latent_dim, image_size, channels, min_std, coord_channels)
@@ -279,6 +284,13 @@ class WorldModel(nn.Module):
                             else _mlp(latent_dim, [128], proprio_dim, dynamics_activation))
         self.dynamics_net = GaussianDynamics(latent_dim, action_dim, list(dynamics_hidden),
                                              min_std, residual_dynamics, dynamics_activation)
+        # members 1..K of an ensemble of mean dynamics beside dynamics_net's (member 0), each
+        # from its own initialisation, fitted by the refit on a bootstrap of its windows
+        # (train.refit_mean_dynamics): where they disagree the data did not pin the model
+        # down, which a planner can avoid (``LatentCEM(ensemble_pessimism=...)``)
+        self.dynamics_members = nn.ModuleList(
+            _mlp(latent_dim + action_dim, list(dynamics_hidden), latent_dim, dynamics_activation)
+            for _ in range(int(ensemble)))
         self.encoder = TensorDictModule(self.encoder_net, in_keys=[keys.PIXELS],
                                         out_keys=[POST_LOC, POST_SCALE])
         self.decoder = TensorDictModule(self.decoder_net, in_keys=[keys.LATENT], out_keys=[RECON])
@@ -311,9 +323,26 @@ class WorldModel(nn.Module):
             raise ValueError(f"action must be [..., {self.action_dim}], got {tuple(action.shape)}")
         return self.dynamics_net(latent, action)
 
-    def transition(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Mean next latent (only the mean head runs): the planner's rollout step."""
-        return self.dynamics_net.mean(latent, action)
+    def transition(self, latent: torch.Tensor, action: torch.Tensor, member: int = 0
+                   ) -> torch.Tensor:
+        """Mean next latent (only the mean head runs): the planner's rollout step; under
+        ensemble ``member`` k (0: the ELBO's own head, 1..K: ``dynamics_members``)."""
+        if member == 0:
+            return self.dynamics_net.mean(latent, action)
+        mu = self.mean_net(member)(torch.cat([latent, action], dim=-1))
+        return latent + mu if self.dynamics_net.residual else mu
+
+    @property
+    def num_members(self) -> int:
+        """Mean-dynamics heads: 1 + the ensemble's extra members."""
+        return 1 + len(self.dynamics_members)
+
+    def mean_net(self, member: int = 0) -> nn.Sequential:
+        """The MLP of mean-dynamics head ``member`` (0: ``dynamics_net.mean_net``)."""
+        if not 0 <= member < self.num_members:
+            raise ValueError(f"member {member} is not one of this model's {self.num_members} "
+                             f"mean-dynamics heads")
+        return self.dynamics_net.mean_net if member == 0 else self.dynamics_members[member - 1]
 
     @torch.no_grad()
     def open_loop(self, pixels0: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

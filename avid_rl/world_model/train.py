@@ -279,6 +279,13 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
                                     horizon=int(c["refit_horizon"]),
                                     batch_size=int(c["refit_batch_size"]),
                                     lr=float(c["refit_lr"]), seed=int(c["seed"]))
+        for member in range(1, model.num_members):  # the ensemble's members, if any
+            fit = refit_mean_dynamics(model, dataset, steps=int(c["refit_steps"]),
+                                      horizon=int(c["refit_horizon"]),
+                                      batch_size=int(c["refit_batch_size"]),
+                                      lr=float(c["refit_lr"]), seed=int(c["seed"]),
+                                      member=member)
+            refit[f"member_{member}_refit_rel_error"] = fit["refit_rel_error"]
         for k, v in refit.items():
             logger.log_scalar(f"world_model/{k}", v, step=step)
         last.update(refit)
@@ -301,7 +308,7 @@ def _open_loop_windows(dataset: FrameDataset, horizon: int) -> torch.Tensor:
 
 def refit_mean_dynamics(model: WorldModel, dataset: FrameDataset, *, steps: int,
                         horizon: int = 8, batch_size: int = 128, lr: float = 6e-4,
-                        seed: int = 0) -> dict[str, float]:
+                        seed: int = 0, member: int = 0) -> dict[str, float]:
     """Fit the mean head of the dynamics to roll the frozen encoder's means open loop.
 
     The ELBO trains ``mu(s, a)`` one step at a time from sampled latents; the planner rolls
@@ -310,8 +317,15 @@ def refit_mean_dynamics(model: WorldModel, dataset: FrameDataset, *, steps: int,
     head), the mean squared open-loop error summed over the window. Returns the last
     batch's error divided by the latents' variance (``refit_rel_error``, the k-step figure
     of :func:`~avid_rl.world_model.evaluate.evaluate_world_model` on training windows).
+
+    ``member`` k > 0 fits ensemble member k instead (``WorldModel(ensemble=K)``), from its
+    own initialisation, on a bootstrap resample of the windows drawn with ``seed + k``:
+    the members differ where the data leaves the dynamics open.
     """
     idx = _open_loop_windows(dataset, horizon)
+    gen = torch.Generator().manual_seed(seed + member)
+    if member:
+        idx = idx[torch.randint(0, len(idx), (len(idx),), generator=gen)]
     device = next(model.parameters()).device
     model.eval()
     with torch.no_grad():
@@ -319,16 +333,15 @@ def refit_mean_dynamics(model: WorldModel, dataset: FrameDataset, *, steps: int,
         means = torch.cat([model.encode(p.to(device))[0] for p in pixels.split(256)])
     actions = dataset.frames.get(keys.ACTION).float().to(device)
     variance = means.var(0).mean().clamp_min(1e-8)
-    mean_net = model.dynamics_net.mean_net
-    opt = torch.optim.Adam(mean_net.parameters(), lr=lr)
-    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(model.mean_net(member).parameters(), lr=lr)
     err = torch.zeros(horizon)
-    for _ in tqdm(range(steps), desc="world model: refit dynamics", leave=False):
+    desc = "world model: refit dynamics" + (f", member {member}" if member else "")
+    for _ in tqdm(range(steps), desc=desc, leave=False):
         window = idx[torch.randint(0, len(idx), (batch_size,), generator=gen)]
         z, target, act = means[window[:, 0]], means[window[:, 1:]], actions[window[:, :-1]]
         preds = []
         for t in range(horizon):
-            z = model.transition(z, act[:, t])
+            z = model.transition(z, act[:, t], member)
             preds.append(z)
         sq = (torch.stack(preds, 1) - target).pow(2).mean((0, 2))  # [horizon]
         opt.zero_grad(set_to_none=True)

@@ -19,6 +19,9 @@ grip_hold: 0.0                 # > 0: the executed grip keeps its last sign unle
                                # asks for the other by at least this much (docs/diagnose.md)
 uncertainty_cost: 0.0          # > 0: score -= cost * sum over imagined steps of the mean log
                                # std of the model's dynamics (docs/diagnose.md)
+ensemble_pessimism: null       # a number β >= 0: roll every candidate out under each head of
+                               # the model's ensemble (world_model.build.ensemble), score the
+                               # heads' mean return - β * their std (docs/diagnose.md)
 action_low: -1.0
 action_high: 1.0
 fused: true

@@ -17,6 +17,9 @@ build:
   dynamics_hidden: [256, 256]  # mu(s, a) and Sigma(s, a) MLPs
   dynamics_activation: relu    # relu | elu | silu (relu is cheapest in the planner's loop)
   residual_dynamics: true      # mu(s, a) = s + f(s, a)
+  ensemble: 0                  # extra mean-dynamics heads, each fitted by the refit from its own
+                               # initialisation on a bootstrap of the windows (needs
+                               # train.refit_steps > 0; for planner.ensemble_pessimism)
   min_std: 0.001
 train:
   steps: 2000
