@@ -17,8 +17,9 @@ same overrides as the rung-2 row):
 * at every step t of the scripted carry, from the real frame's latent, each plan's next L
   actions (L = horizon x action repeat; the scripted one continued from t, padded with
   "open, still") get the planner's score: sum over the L imagined latents of log C_goal
-  (``planner.reward_on=last``: the last one only), and the CEM's own plan from that latent
-  (a fresh search, the rung's planner settings) gets the same score;
+  (``planner.reward_on=last``: the last one only; ``planner.reward_exp``: of C), and the
+  CEM's own plan from that latent (a fresh search, the rung's planner settings) gets the
+  same score;
 * each plan is also played in the simulator from the start: C_goal on the real frames
   against C_goal on the imagined ones, and whether the stage's predicate holds at the end;
 * the rung's own closed-loop policy (the CEM on C_goal) is played from each start: the
@@ -135,7 +136,10 @@ def main() -> None:
     last_only = cem.reward_on == "last"
     alpha = float(cfg.algorithm.alpha)
     goal = int(args.goal)
-    reward = log_prob_reward(clf, goal)
+    log_c = log_prob_reward(clf, goal)
+
+    def reward(latents: torch.Tensor) -> torch.Tensor:  # the planner's per-step score
+        return log_c(latents).exp() if getattr(cem, "reward_exp", False) else log_c(latents)
     env = ladder._eval_env(cfg, args.start)
     print(f"loaded in {time.monotonic() - t0:.0f} s; scoring {length} imagined steps "
           f"({'the last' if last_only else 'all'}), C_{goal}, α = {alpha}", flush=True)
@@ -183,7 +187,7 @@ def main() -> None:
     def cem_plan(z0: torch.Tensor) -> torch.Tensor:
         """The rung's CEM from ``z0`` (a fresh search): its plan, one action per model step."""
         cem.reset()
-        cem.reward_fn = reward
+        cem.reward_fn = log_c
         plan = cem.plan(z0.reshape(1, -1))[0]
         return plan.repeat_interleave(int(cem.action_repeat), 0)
 

@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torch import nn
 
+from avid_rl import keys
 from avid_rl.planners import LatentCEM, RandomPlanner, TorchRLCEM
 from avid_rl.world_model import WorldModel
 
@@ -353,3 +354,65 @@ def test_ensemble_pessimism_steers_the_plan_to_where_the_members_agree(fused: bo
             LatentCEM(member, lambda z: z.sum(-1), action_dim=A, ensemble_pessimism=bad)
     with pytest.raises(ValueError, match="needs a world model with an ensemble"):
         LatentCEM(model, lambda z: z.sum(-1), action_dim=A, ensemble_pessimism=0.0)
+
+
+def test_reward_exp_scores_the_sum_of_C_not_of_log_C() -> None:
+    """planner.reward_exp: two candidates whose log C are (-10, -10) and (0, -30): the
+    paper's sum of log C ranks the first higher, the sum of C the second, which reaches
+    the goal on one step."""
+    latents = torch.tensor([[[[-10.0], [-10.0]], [[0.0], [-30.0]]]])  # [B=1, N=2, L=2, D=1]
+    for exp, best in ((False, 0), (True, 1)):
+        cem = LatentCEM(linear_world_model(), lambda z: z[..., 0], action_dim=A,
+                        reward_exp=exp)
+        assert int(cem._returns(latents).argmax(-1)) == best
+    with pytest.raises(ValueError, match="reward_exp must be true or false"):
+        LatentCEM(linear_world_model(), lambda z: z[..., 0], action_dim=A, reward_exp="yes")
+
+
+def test_grip_hold_start_fingers_keeps_a_cup_in_the_gripper_shut() -> None:
+    """planner.grip_hold_start=fingers: a trial that starts with the fingers shut (a cup in
+    the gripper) holds them shut against a first plan that asks weakly to open; the
+    default takes the first plan's sign, and a reading after the first command is ignored."""
+    def first_grip(start: str, shut: bool, second: bool = False) -> list[float]:
+        cem = LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A,
+                        grip_hold=0.5, grip_hold_start=start)
+        grips = iter([-0.3, 0.2])
+        cem.plan = lambda latent: torch.full((1, 2, A), next(grips))
+        cem.reseed(0)
+        cem.observe_fingers(shut)
+        out = [float(cem.act(torch.zeros(1, D))[0, -1])]
+        if second:
+            cem.observe_fingers(not shut)
+            out.append(float(cem.act(torch.zeros(1, D))[0, -1]))
+        return out
+
+    assert first_grip("fingers", shut=True) == [1.0]
+    assert first_grip("plan", shut=True) == [pytest.approx(-0.3)]
+    assert first_grip("fingers", shut=False) == [pytest.approx(-0.3)]  # open stays open
+    assert first_grip("fingers", shut=True, second=True) == [1.0, pytest.approx(0.2)]
+    with pytest.raises(ValueError, match="grip_hold_start must be"):
+        LatentCEM(linear_world_model(), lambda z: z.sum(-1), action_dim=A,
+                  grip_hold_start="sensor")
+
+
+def test_the_stage_policy_hands_the_planner_the_robots_finger_reading() -> None:
+    """LatentStagePolicy.act passes the robot's own grip reading (shut above the closure a
+    cup leaves, open below) to a planner that takes it, before planning."""
+    from avid_rl.learning.evaluate import LatentStagePolicy
+
+    class Recorder:
+        def __init__(self) -> None:
+            self.seen: list[bool] = []
+
+        def observe_fingers(self, shut: bool) -> None:
+            self.seen.append(shut)
+
+        def plan(self, latent: torch.Tensor, reward_fn) -> torch.Tensor:
+            return torch.zeros(A)
+
+    planner = Recorder()
+    policy = LatentStagePolicy(None, None, planner, A)
+    for closure in (0.43, 0.0):  # closed on the cup; open
+        policy.act(torch.zeros(16, 16, 3, dtype=torch.uint8),
+                   {keys.LATENT: torch.zeros(D), "grip": torch.tensor([closure])}, 1)
+    assert planner.seen == [True, False]

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from avid_rl.data.collect import SHUT_CLOSURE
 from avid_rl.files import atomic_write
 from avid_rl.learning.oracles import read_query_log, write_query_csv
 from avid_rl.learning.stagewise import (
@@ -208,6 +209,9 @@ class LatentStagePolicy:
         return classifier_prob(self.classifiers, self._latent(pixels, state), stage)
 
     def act(self, pixels: torch.Tensor, state: dict[str, Any], stage: int) -> torch.Tensor:
+        observe = getattr(self.planner, "observe_fingers", None)
+        if observe is not None and "grip" in state:  # the robot's own sensor, not the sim's
+            observe(float(torch.as_tensor(state["grip"]).reshape(-1)[0]) > SHUT_CLOSURE)
         return plan_action(self.planner, self.classifiers, self._latent(pixels, state), stage,
                            self.action_dim)
 

@@ -117,6 +117,10 @@ class LatentCEM(LatentPlannerBase):
             The last command is kept across MPC segments (a cup held at the end of stage 1
             stays held into stage 2) and forgotten at ``reseed``, each evaluation trial's
             start; Algorithm 1's attempts do not reseed, so there it carries over.
+        grip_hold_start: where ``grip_hold``'s hysteresis starts a trial: ``"plan"`` (the
+            first plan's sign, as is) or ``"fingers"`` (the fingers' own state, passed in by
+            :meth:`observe_fingers`: a trial that starts with the cup in the gripper keeps
+            it shut until the plan asks to open with at least ``grip_hold``).
         grip_dim: which action dimension is the grip (default: the last).
         uncertainty_cost: subtracted from each candidate's score times the sum over its
             imagined steps of the mean log std of the model's ``dynamics`` (its p(s'|s, a)),
@@ -129,6 +133,11 @@ class LatentCEM(LatentPlannerBase):
             heads, K + 1 times the rollouts) and scores it by the members' mean return minus
             β times their std: a plan the heads disagree about, one that leans on where
             the data left the model open, pays for it (PETS-style; ``docs/diagnose.md``).
+        reward_exp: score a candidate by the sum of ``exp(reward)`` over its steps, for a
+            ``log C`` reward the sum of C itself, instead of the sum of the rewards (the
+            paper's log C). Far from the goal log C tells 0.001 from 0.01 as loudly as 0.1
+            from 1, so the classifier's guesses on what it never saw steer the plan; C
+            leaves them near 0 (``docs/diagnose.md``). False = the paper's.
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -142,7 +151,8 @@ class LatentCEM(LatentPlannerBase):
                  compile: bool = False, seed: int | None = None,
                  action_cost: float = 0.0, grip_hold: float = 0.0,
                  grip_dim: int = -1, uncertainty_cost: float = 0.0,
-                 ensemble_pessimism: float | None = None) -> None:
+                 ensemble_pessimism: float | None = None, reward_exp: bool = False,
+                 grip_hold_start: str = "plan") -> None:
         super().__init__(model, action_dim, in_key, out_key)
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
@@ -166,6 +176,9 @@ class LatentCEM(LatentPlannerBase):
                                  "mean dynamics (world_model.build.ensemble >= 1)")
             ensemble_pessimism = float(ensemble_pessimism)
         self.ensemble_pessimism = ensemble_pessimism
+        if not isinstance(reward_exp, bool):
+            raise ValueError(f"reward_exp must be true or false, got {reward_exp!r}")
+        self.reward_exp = reward_exp
         if (isinstance(grip_hold, bool) or not isinstance(grip_hold, (int, float))
                 or not 0.0 <= grip_hold <= 1.0):
             raise ValueError(f"grip_hold must be in [0, 1] (the plan's grip command that "
@@ -174,6 +187,10 @@ class LatentCEM(LatentPlannerBase):
             raise ValueError(f"grip_dim={grip_dim} is not an action dimension of "
                              f"{action_dim}")
         self.grip_hold, self.grip_dim = float(grip_hold), int(grip_dim) % action_dim
+        if grip_hold_start not in ("plan", "fingers"):
+            raise ValueError(f"grip_hold_start must be 'plan' or 'fingers', got "
+                             f"{grip_hold_start!r}")
+        self.grip_hold_start = grip_hold_start
         self._last_grip: torch.Tensor | None = None  # [B], the last executed grip command
         check_cem_sizes(horizon, num_candidates, num_elites, iterations, action_repeat,
                         reward_on)
@@ -329,8 +346,8 @@ class LatentCEM(LatentPlannerBase):
     def _returns(self, latents: torch.Tensor) -> torch.Tensor:
         """``latents [B, N, L, D]`` -> scores ``[B, N]`` (masked after a predicted done)."""
         if self.reward_on == "last" and self.done_fn is None:
-            return self.reward_fn(latents[:, :, -1])
-        reward = self.reward_fn(latents)  # [B, N, L]
+            return self._reward(latents[:, :, -1])
+        reward = self._reward(latents)  # [B, N, L]
         if reward.shape != latents.shape[:-1]:
             raise ValueError(f"reward_fn must map [..., D] to [...]: got {tuple(reward.shape)} "
                              f"for latents {tuple(latents.shape)}")
@@ -344,6 +361,10 @@ class LatentCEM(LatentPlannerBase):
             return reward.gather(-1, first.unsqueeze(-1)).squeeze(-1)
         after = done.cumsum(-1) > done
         return reward.masked_fill(after, 0.0).sum(-1)
+
+    def _reward(self, latents: torch.Tensor) -> torch.Tensor:
+        reward = self.reward_fn(latents)
+        return reward.exp() if self.reward_exp else reward
 
     # ----------------------------------------------------------------------------- plan
     @torch.no_grad()
@@ -431,6 +452,13 @@ class LatentCEM(LatentPlannerBase):
             grip[flips] = last[flips]
         self._last_grip = grip.clone()
         return action
+
+    def observe_fingers(self, shut: bool) -> None:
+        """The robot's own finger reading before an action: with ``grip_hold`` and
+        ``grip_hold_start="fingers"``, a trial's first command is held against it as if
+        it were the last one (shut: +1, open: -1)."""
+        if self.grip_hold and self.grip_hold_start == "fingers" and self._last_grip is None:
+            self._last_grip = torch.tensor([1.0 if shut else -1.0])
 
     def reseed(self, seed: int) -> None:
         """A new trial: restart the generator and forget the last grip command."""

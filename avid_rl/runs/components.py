@@ -186,6 +186,11 @@ class LatentPlanner:
         if hasattr(self.planner, "set_rng_state"):
             self.planner.set_rng_state(state)
 
+    def observe_fingers(self, shut: bool) -> None:
+        """The robot's finger reading, for a planner that holds its grip against it."""
+        if hasattr(self.planner, "observe_fingers"):
+            self.planner.observe_fingers(shut)
+
     @torch.no_grad()
     def plan(self, latent: torch.Tensor, reward_fn: RewardFn) -> torch.Tensor:
         self.planner.reward_fn = reward_fn

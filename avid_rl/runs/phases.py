@@ -75,6 +75,8 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "planner.grip_hold": ("planner.grip_hold", 0.0),
     "planner.uncertainty_cost": ("planner.uncertainty_cost", 0.0),
     "planner.ensemble_pessimism": ("planner.ensemble_pessimism", None),
+    "planner.reward_exp": ("planner.reward_exp", False),
+    "planner.grip_hold_start": ("planner.grip_hold_start", "plan"),
     "world_model.build.ensemble": ("world_model.build.ensemble", 0),
     "data.robot_random.grip_switch": ("data.robot_random.grip_switch", None),
 }

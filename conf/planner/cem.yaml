@@ -17,11 +17,15 @@ action_cost: 0.0               # score -= cost * sum of squared actions: hold st
                                # reward is flat (at a goal); docs/diagnose.md
 grip_hold: 0.0                 # > 0: the executed grip keeps its last sign unless the plan
                                # asks for the other by at least this much (docs/diagnose.md)
+grip_hold_start: plan          # plan | fingers: a trial's first grip is held against the
+                               # fingers' own reading (a cup in the gripper stays shut)
 uncertainty_cost: 0.0          # > 0: score -= cost * sum over imagined steps of the mean log
                                # std of the model's dynamics (docs/diagnose.md)
 ensemble_pessimism: null       # a number β >= 0: roll every candidate out under each head of
                                # the model's ensemble (world_model.build.ensemble), score the
                                # heads' mean return - β * their std (docs/diagnose.md)
+reward_exp: false              # true: score the sum of exp(reward), C rather than the paper's
+                               # log C, so far from the goal C's guesses weigh ~0 (diagnose.md)
 action_low: -1.0
 action_high: 1.0
 fused: true
