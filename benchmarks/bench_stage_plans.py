@@ -341,7 +341,8 @@ def main() -> None:
           f"{sum(c['unrecoverable'] for c in closed)}")
 
     png = out.with_suffix(".png")
-    write_figure(png, along, strip, goal, length, alpha, wm)
+    write_figure(png, along, strip, goal, length, alpha, wm,
+                 "C" if getattr(cem, "reward_exp", False) else "log C")
     out.write_text(json.dumps({"overrides": args.overrides, "start": args.start, "goal": goal,
                                "alpha": alpha, "length": length, "reward_on_last": last_only,
                                "starts": starts, "along": along}, indent=2))
@@ -351,7 +352,7 @@ def main() -> None:
 
 
 def write_figure(path: Path, along: list[list[dict]], strip: dict, goal: int, length: int,
-                 alpha: float, world_model) -> None:
+                 alpha: float, world_model, scored: str = "log C") -> None:
     """Scores along the carry (median over starts, by step), and the first start's real and
     imagined frames of the scripted plan and the release, with C_goal under each."""
     import matplotlib
@@ -370,7 +371,7 @@ def write_figure(path: Path, along: list[list[dict]], strip: dict, goal: int, le
         med = [np.median([a[t][name] for a in along if t < len(a)]) for t in range(T)]
         ax.plot(range(T), med, marker="o", ms=3, label=name)
     ax.set_xlabel("step of the scripted carry")
-    ax.set_ylabel(f"sum of log C_{goal}, {length} imagined steps")
+    ax.set_ylabel(f"sum of {scored}_{goal}, {length} imagined steps")
     ax.set_title("the planner's score of each plan from the real latent along the scripted "
                  "carry (median over starts)")
     ax.legend(ncol=5, fontsize=8)
