@@ -144,7 +144,8 @@ diagnose:
   # rung 2 only: a pose on the way to a stage, planned to first (a privileged classifier of
   # it, then the stage's own): null, or coffee's at_cup (the open fingers around the
   # standing cup before stage 1's grasp) to ask whether a nearer goal carries the approach;
-  # a list is passed in order, e.g. [above_cup,at_cup] (over the cup's rim, then down)
+  # a list is passed in order, e.g. [above_cup,at_cup] (over the cup's rim, then down);
+  # over_slot: the cup held just over the slot (0.5-6 cm up), before stage 2's release
   waypoint: null
   # how the waypoint enters the planner's reward: null = legs (each waypoint's classifier
   # until it passes alpha, then the stage's); w in (0, 1) = one reward, log(C_stage + w
@@ -152,7 +153,8 @@ diagnose:
   waypoint_weight: null
   # the waypoint's C above which it counts as passed (null: algorithm.alpha)
   waypoint_alpha: null
-  # the waypoint's window: the tcp's largest distance (m) from the cup's axis; null: 0.02,
+  # the waypoint's window: the tcp's (over_slot: the held cup's) largest distance (m) from
+  # the cup's (the slot's) axis; null: 0.02,
   # the lab's fingers' clearance (a wider gripper, task.sim.finger_open / finger_width,
   # forgives a wider descent)
   waypoint_radius: null

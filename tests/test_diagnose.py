@@ -174,6 +174,8 @@ def test_diagnose_start_moves_where_the_privileged_rungs_start(tmp_path):
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_radius=0.2"], "waypoint_radius=0.2"),
     (["diagnose.waypoint=at_cup", "diagnose.waypoint_radius=wide"], "waypoint_radius='wide'"),
     (["diagnose.waypoint_radius=0.04"], "name a waypoint"),
+    (["diagnose.waypoint=over_slot", "diagnose.waypoint_frames=100"], "drop one of them"),
+    (["diagnose.waypoint=[at_cup,over_slot]"], "lead to different ones"),
     (["diagnose.guard=0"], "diagnose.guard=0"),
     (["diagnose.guard=yes"], "diagnose.guard='yes'"),
     (["diagnose.rungs=[sim_planning]", "diagnose.guard=1.0"], "add privileged_reward"),
@@ -217,6 +219,29 @@ def test_waypoint_labels_hold_for_open_fingers_around_the_standing_cup_only():
     # takes in the tcp 5 cm off the axis, and nothing that is not at the standing cup
     assert waypoint_labels(frames, "at_cup", 0.055).tolist() == [True, False, True, False,
                                                                  False]
+
+
+def test_over_slot_holds_for_a_held_cup_just_over_the_slot_only():
+    """diagnose.waypoint=over_slot (before coffee's stage 2): the cup in the fingers, its
+    axis within the window of the slot's, its bottom 0.5-6 cm over the tray."""
+    import torch
+    from tensordict import TensorDict
+
+    from avid_rl import keys
+    from avid_rl.diagnostics.ladder import waypoint_labels
+
+    slot = torch.tensor([0.2, 0.1, 0.05])
+    cups = [([0.21, 0.1, 0.08], 1.0),   # held, 1 cm off, 3 cm up: holds
+            ([0.21, 0.1, 0.08], 0.0),   # the same place, not held
+            ([0.25, 0.1, 0.08], 1.0),   # 5 cm off the slot's axis
+            ([0.2, 0.1, 0.15], 1.0),    # 10 cm up
+            ([0.2, 0.1, 0.05], 1.0)]    # down on the tray: the stage's own moment
+    st = {"cup_pos": torch.tensor([c for c, _ in cups]),
+          "cup_grasped": torch.tensor([[g] for _, g in cups]),
+          "slot_pos": slot.expand(len(cups), 3)}
+    frames = TensorDict({keys.STATE: TensorDict(st, [len(cups)])}, [len(cups)])
+    assert waypoint_labels(frames, "over_slot").tolist() == [True, False, False, False, False]
+    assert waypoint_labels(frames, "over_slot", 0.06).tolist()[2]  # a wider window
 
 
 def test_waypoint_radius_is_the_labs_clearance_unless_set(tmp_path):

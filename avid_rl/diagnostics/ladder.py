@@ -44,9 +44,11 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from tqdm.auto import tqdm
 
 from avid_rl import keys
-from avid_rl.diagnostics.placed import STATE_KEYS as WAYPOINT_STATE  # what waypoint_labels reads
+from avid_rl.diagnostics.placed import STATE_KEYS as PLACED_STATE
 from avid_rl.learning.evaluate import EvalResult, LatentStagePolicy, evaluate_policy
 from avid_rl.learning.stagewise import classifier_prob, plan_action
+
+WAYPOINT_STATE = (*PLACED_STATE, "slot_pos")  # what waypoint_labels reads
 
 log = logging.getLogger("avid_rl")
 
@@ -122,6 +124,10 @@ def check_diagnose_config(cfg: DictConfig) -> tuple[list[str], Path | None]:
             raise ValueError(f"diagnose.waypoint_frames={frames!r}: how many frames with the "
                              f"fingers placed near the cup to add to the waypoints' "
                              f"classifiers, an int >= 0")
+        off_cup = [w for w in waypoints if w not in CUP_WAYPOINTS]
+        if frames and off_cup:
+            raise ValueError(f"diagnose.waypoint_frames={frames} places the fingers near the "
+                             f"standing cup, which {off_cup} is not about: drop one of them")
         rounds = _int_in(d, "waypoint_refine", 0, 0, 10,
                          "rounds of refining the waypoints' classifiers on the planner's "
                          "passes (each round has 1,000 seeds of its own from 80000)")
@@ -243,9 +249,14 @@ def approach_labels(frames: Any, num_stages: int, window: int, decay: float,
 # at_cup: the open fingers around the standing cup, not holding it (reach's stage 1, from
 # where rung 2 lifts the cup), before coffee's stage 1; above_cup: the fingers over the
 # standing cup's axis, the pads just over its rim (where the scripted demos stop before
-# coming down), so that [above_cup, at_cup] comes down onto the cup from above
+# coming down), so that [above_cup, at_cup] comes down onto the cup from above; over_slot:
+# the cup held over the machine's slot, its axis within the window of the slot's and its
+# bottom where cup_over_slot's random data holds it (0.5-6 cm over the tray), before
+# coffee's stage 2, from where letting go puts the cup in the slot
 WAYPOINTS = {"at_cup": {"task": "coffee", "stage": 1},
-             "above_cup": {"task": "coffee", "stage": 1}}
+             "above_cup": {"task": "coffee", "stage": 1},
+             "over_slot": {"task": "coffee", "stage": 2}}
+CUP_WAYPOINTS = ("at_cup", "above_cup")  # windows over the standing cup (placed frames)
 
 
 def waypoint_names(value: Any) -> list[str]:
@@ -264,6 +275,9 @@ def waypoint_height(waypoint: str) -> tuple[float, float]:
 
     if waypoint not in WAYPOINTS:
         raise ValueError(f"unknown waypoint {waypoint!r}; choose from {sorted(WAYPOINTS)}")
+    if waypoint not in CUP_WAYPOINTS:
+        raise ValueError(f"waypoint {waypoint!r} has no window over the standing cup; "
+                         f"those that do: {list(CUP_WAYPOINTS)}")
     return {"at_cup": AT_CUP_HEIGHT, "above_cup": ABOVE_CUP_HEIGHT}[waypoint]
 
 
@@ -290,14 +304,22 @@ def waypoint_radius(cfg: DictConfig) -> float:
 
 def waypoint_labels(frames: Any, waypoint: str, radius: float | None = None) -> torch.Tensor:
     """bool ``[N]``: the frames where ``waypoint`` holds, from their simulator state (the
-    tcp within ``radius`` of the cup's axis; None: AT_CUP_RADIUS)."""
+    tcp, or for ``over_slot`` the held cup's axis, within ``radius`` of the cup's, or the
+    slot's, axis; None: AT_CUP_RADIUS)."""
+    from avid_rl.sim.tasks.coffee import OVER_SLOT_Z
     from avid_rl.sim.tasks.reach import AT_CUP_RADIUS, fingers_at_cup
 
-    height = waypoint_height(waypoint)
     st = frames.get(keys.STATE)
+    radius = AT_CUP_RADIUS if radius is None else float(radius)
+    if waypoint == "over_slot":
+        cup, slot = st.get("cup_pos"), st.get("slot_pos")
+        above = cup[:, 2] - slot[:, 2]
+        return ((st.get("cup_grasped").reshape(-1) > 0.5)
+                & ((cup[:, :2] - slot[:, :2]).norm(dim=-1) <= radius)
+                & (above >= OVER_SLOT_Z[0]) & (above <= OVER_SLOT_Z[1]))
+    height = waypoint_height(waypoint)
     at = fingers_at_cup(st.get("ee_pos").numpy(), st.get("cup_pos").numpy(),
-                        st.get("cup_upright").reshape(-1).numpy(), height,
-                        AT_CUP_RADIUS if radius is None else float(radius))
+                        st.get("cup_upright").reshape(-1).numpy(), height, radius)
     held = st.get("cup_grasped").reshape(-1) > 0.5
     return torch.as_tensor(at) & ~held
 
@@ -454,7 +476,7 @@ class WaypointStagePolicy(LatentStagePolicy):
                 if self.pass_frames is not None:  # copies: the env may reuse its buffers
                     self.pass_frames.append((torch.as_tensor(pixels).clone(), {
                         k: torch.as_tensor(state[k]).reshape(-1).float().clone()
-                        for k in WAYPOINT_STATE}))
+                        for k in WAYPOINT_STATE if k in state}))
                 self.leg += 1
                 if self.weight is None:
                     self.planner.reset()  # the next goal: plan afresh, no warm start
@@ -464,7 +486,8 @@ class WaypointStagePolicy(LatentStagePolicy):
         from tensordict import TensorDict
 
         one = TensorDict({keys.STATE: TensorDict(
-            {k: torch.as_tensor(state[k]).reshape(1, -1) for k in WAYPOINT_STATE}, [1])}, [1])
+            {k: torch.as_tensor(state[k]).reshape(1, -1) for k in WAYPOINT_STATE
+             if k in state}, [1])}, [1])
         return bool(waypoint_labels(one, name, self.radius)[0])
 
 
@@ -877,13 +900,15 @@ def refine_waypoints(cfg: DictConfig, env: Any, policy: WaypointStagePolicy, tra
                         "truly": sum(policy.counts["passed_truly"].values()) - truly_before})
         if passes:
             n = len(passes)
+            # the placed frames (cup waypoints only) carry PLACED_STATE: the same keys
+            kept = WAYPOINT_STATE if extra is None else PLACED_STATE
             mined.append(TensorDict({
                 keys.PIXELS: torch.stack([px for px, _ in passes]),
                 keys.STATE: TensorDict({k: torch.stack([st[k] for _, st in passes])
-                                        for k in WAYPOINT_STATE}, [n])}, [n]))
+                                        for k in kept}, [n])}, [n]))
         if not mined:
             continue
-        data = torch.cat(mined if extra is None else [extra, *mined])  # placed: the same keys
+        data = torch.cat(mined if extra is None else [extra, *mined])
         for name in policy.waypoints:
             policy.waypoints[name] = wrap(waypoint_classifier(cfg, train, name, encode, data))
     policy.counts = {"segments": 0, "passed": dict.fromkeys(policy.waypoints, 0),
