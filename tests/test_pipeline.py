@@ -86,6 +86,7 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     without = OmegaConf.to_container(base, resolve=False)
     del without["world_model"]["build"]["proprio_dim"]
     del without["world_model"]["build"]["proprio_head"]
+    del without["world_model"]["build"]["ensemble"]
     for key in ("proprio", "proprio_keys", "refit_steps", "refit_horizon", "refit_batch_size",
                 "refit_lr"):
         del without["world_model"]["train"][key]
@@ -97,6 +98,9 @@ def test_options_at_their_off_value_leave_the_cache_keys_as_before(tmp_path: Pat
     assert phase_key(horizon_only, wm) == phase_key(base, wm)  # a no-op while refit is off
     refit = smoke_cfg(tmp_path, "world_model.train.refit_steps=10")
     assert phase_key(refit, wm) != phase_key(base, wm)
+    ensemble = smoke_cfg(tmp_path, "world_model.train.refit_steps=10",
+                         "world_model.build.ensemble=2")
+    assert phase_key(ensemble, wm) != phase_key(refit, wm)
     keys_only = smoke_cfg(tmp_path, "world_model.train.proprio_keys=[grip]")
     assert phase_key(keys_only, wm) == phase_key(base, wm)  # a no-op while proprio is off
     on = smoke_cfg(tmp_path, "world_model.build.proprio_dim=4", "world_model.train.proprio=1")
