@@ -154,8 +154,7 @@ def main() -> None:
         ensemble's head ``member``; 0: the model's own)."""
         z, out_ = z0.reshape(1, -1), []
         for a in actions:
-            z = wm.transition(z, a.reshape(1, -1), member) if member else wm.transition(
-                z, a.reshape(1, -1))
+            z = wm.transition(z, a.reshape(1, -1), member)
             out_.append(z[0])
         return torch.stack(out_)
 

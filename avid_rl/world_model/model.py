@@ -171,10 +171,6 @@ class GaussianDynamics(nn.Module):
         self.mean_net = _mlp(latent_dim + action_dim, hidden, latent_dim, activation)
         self.std_net = _mlp(latent_dim + action_dim, hidden, latent_dim, activation)
 
-    def mean(self, latent: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        mu = self.mean_net(torch.cat([latent, action], dim=-1))
-        return latent + mu if self.residual else mu
-
     def forward(self, latent: torch.Tensor, action: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([latent, action], dim=-1)
@@ -327,8 +323,6 @@ class WorldModel(nn.Module):
                    ) -> torch.Tensor:
         """Mean next latent (only the mean head runs): the planner's rollout step; under
         ensemble ``member`` k (0: the ELBO's own head, 1..K: ``dynamics_members``)."""
-        if member == 0:
-            return self.dynamics_net.mean(latent, action)
         mu = self.mean_net(member)(torch.cat([latent, action], dim=-1))
         return latent + mu if self.dynamics_net.residual else mu
 

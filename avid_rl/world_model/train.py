@@ -275,17 +275,15 @@ def train_world_model(model: WorldModel, dataset: FrameDataset, cfg: Mapping[str
     bar.close()
     checkpoint()  # the ELBO's state: a resumed run refits again from here, seeded the same
     if int(c["refit_steps"]) > 0:
-        refit = refit_mean_dynamics(model, dataset, steps=int(c["refit_steps"]),
-                                    horizon=int(c["refit_horizon"]),
-                                    batch_size=int(c["refit_batch_size"]),
-                                    lr=float(c["refit_lr"]), seed=int(c["seed"]))
-        for member in range(1, model.num_members):  # the ensemble's members, if any
+        refit: dict[str, float] = {}
+        for member in range(model.num_members):  # the model's own head, then the ensemble's
             fit = refit_mean_dynamics(model, dataset, steps=int(c["refit_steps"]),
                                       horizon=int(c["refit_horizon"]),
                                       batch_size=int(c["refit_batch_size"]),
                                       lr=float(c["refit_lr"]), seed=int(c["seed"]),
                                       member=member)
-            refit[f"member_{member}_refit_rel_error"] = fit["refit_rel_error"]
+            refit.update(fit if member == 0
+                         else {f"member_{member}_refit_rel_error": fit["refit_rel_error"]})
         for k, v in refit.items():
             logger.log_scalar(f"world_model/{k}", v, step=step)
         last.update(refit)
