@@ -17,7 +17,9 @@ from avid_rl.learning.evaluate import (
     evaluate_checkpoint,
     feedback_proportions,
     format_table,
+    plot_attempt_peaks,
     plot_feedback,
+    read_attempt_log,
     run_trial,
     wilson_interval,
     write_video,
@@ -82,6 +84,23 @@ def test_feedback_proportions_and_plot(tmp_path) -> None:
     png = plot_feedback(records, tmp_path / "fb.png", attempts=4)
     img = iio.imread(png)
     assert img.ndim == 3 and img.shape[0] > 100 and img.std() > 10
+
+
+def test_attempt_peaks_plot_one_panel_per_stage(tmp_path) -> None:
+    log = [{"stage": 1, "reverse": False, "outcome": "failure", "max_prob": 0.9},
+           {"stage": 1, "reverse": False, "outcome": "intervention", "max_prob": float("nan")},
+           {"stage": 1, "reverse": False, "outcome": "success", "max_prob": 0.95},
+           {"stage": 1, "reverse": True, "outcome": "none", "max_prob": 0.2},
+           {"stage": 2, "reverse": False, "outcome": "none", "max_prob": 0.1}]
+    path = tmp_path / "attempts.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in log))
+    assert [r["outcome"] for r in read_attempt_log(path)] == [r["outcome"] for r in log]
+    assert read_attempt_log(tmp_path / "missing.jsonl") == []
+    one = iio.imread(plot_attempt_peaks({"a": log}, tmp_path / "one.png", alpha=0.8))
+    two = iio.imread(plot_attempt_peaks({"a": log[:3]}, tmp_path / "two.png", alpha=0.8))
+    assert one.shape[0] > 1.5 * two.shape[0] and one.std() > 10  # a panel per stage
+    with pytest.raises(ValueError, match="no forward attempts"):
+        plot_attempt_peaks({"a": log[3:4]}, tmp_path / "none.png", alpha=0.8)
 
 
 def test_write_video_gif_and_mp4(tmp_path) -> None:
@@ -159,7 +178,8 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     rows = list(csv.DictReader((run / "eval" / "trials.csv").open()))
     assert [r["seed"] for r in rows] == ["500", "501", "502", "503"]
     assert rows[0]["stages_passed"] == "3" and rows[0]["stage3"] == "1"
-    assert {"video_0", "video_1", "trace_0", "feedback_png", "queries_csv"} <= set(res.files)
+    assert {"video_0", "video_1", "trace_0", "feedback_png", "queries_csv",
+            "attempt_peaks_png"} <= set(res.files)
     trace = list(csv.DictReader((run / "eval" / "trial_00_trace.csv").open()))
     assert trace[0]["step"] == "1" and trace[-1]["reached"] == "3"
     saved = json.loads((run / "eval" / "eval.json").read_text())
@@ -170,8 +190,10 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     assert "| Human Demos | AVID (ours) | 100% [51, 100]" in text
     assert f"| feedback queries (key presses) | {summary['queries']} (success " in text
     assert "](eval/feedback.png)" in text and "](eval/trial_00.gif)" in text
+    assert "](eval/attempt_peaks.png)" in text
     assert f"| online images | {summary['online_images']} |" in text
-    for link in ("eval/feedback.png", "eval/trial_01.gif", "eval/trials.csv"):
+    for link in ("eval/feedback.png", "eval/attempt_peaks.png", "eval/trial_01.gif",
+                 "eval/trials.csv"):
         assert (run / link).is_file()
 
     # eval-only from the checkpoint, into fresh (untrained) components

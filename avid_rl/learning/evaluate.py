@@ -402,6 +402,10 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
         attempts = _attempt_outcomes(Path(run_dir) / ATTEMPT_LOG)
         png = plot_feedback(records, out / "feedback.png", attempts=attempts)
         result.files["feedback_png"] = str(png)
+        peaks = read_attempt_log(Path(run_dir) / ATTEMPT_LOG)
+        if any(not r.get("reverse") for r in peaks):
+            result.files["attempt_peaks_png"] = str(plot_attempt_peaks(
+                {"": peaks}, out / "attempt_peaks.png", alpha=cfg.alpha))
         result.files["queries_csv"] = str(write_query_csv(records, out / "queries.csv"))
     (out / "eval.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
     result.files["eval_json"] = str(out / "eval.json")
@@ -501,10 +505,63 @@ def write_table(result: EvalResult, path: Path, method: str = "AVID (ours)",
     return path
 
 
-def _attempt_outcomes(path: Path) -> list[str] | None:
+def read_attempt_log(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The training's attempt log (one JSON record per stage attempt); [] without one."""
+    path = Path(path)
     if not path.is_file():
-        return None
-    return [json.loads(line)["outcome"] for line in path.read_text().splitlines() if line.strip()]
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _attempt_outcomes(path: Path) -> list[str] | None:
+    records = read_attempt_log(path)
+    return [r["outcome"] for r in records] if records else None
+
+
+_PEAK_MARKERS = {"failure": ("x", "asked: no"), "success": ("o", "asked: yes"),
+                 "intervention": ("v", "reset by hand")}
+
+
+def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.PathLike,
+                       alpha: float, title: str = "Highest goal score per attempt") -> Path:
+    """Highest C_goal reached in each forward attempt, per stage, one line per run.
+
+    Shows what Fig. 5 cannot: whether the classifier stayed just below α (no feedback
+    because the reward is too strict) or collapsed to 0 after "no" answers. Markers say
+    how each attempt ended; an intervention without a score leaves a gap.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = sorted({int(r["stage"]) for recs in runs.values() for r in recs
+                     if not r.get("reverse")})
+    if not stages:
+        raise ValueError("plot_attempt_peaks got no forward attempts")
+    fig, axes = plt.subplots(len(stages), 1, figsize=(7, 2.4 * len(stages)), dpi=110,
+                             squeeze=False)
+    for ax, stage in zip(axes[:, 0], stages, strict=True):
+        for label, recs in runs.items():
+            fwd = [r for r in recs if int(r["stage"]) == stage and not r.get("reverse")]
+            y = np.array([float(r.get("max_prob", np.nan)) for r in fwd])
+            line, = ax.plot(np.arange(len(y)), y, "-", lw=1.2, label=label or None)
+            for outcome, (marker, name) in _PEAK_MARKERS.items():
+                idx = [i for i, r in enumerate(fwd) if r["outcome"] == outcome]
+                ys = [y[i] if np.isfinite(y[i]) else 0.0 for i in idx]
+                ax.plot(idx, ys, marker, color=line.get_color(), ms=5, ls="none",
+                        label=name if label == next(iter(runs)) else None)
+        ax.axhline(alpha, color="k", ls=":", lw=1, label=f"α = {alpha:g}")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_ylabel(f"highest C_{stage}")
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    axes[0, 0].set_title(title, fontsize=10)
+    axes[-1, 0].set_xlabel("forward attempt at the stage")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def feedback_proportions(records: list[dict[str, Any]], attempts: list[str] | int,

@@ -70,6 +70,10 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
                   "Proportions of feedback types over robot stage attempts, smoothed over the "
                   "last ten attempts; *no feedback* = the classifier stayed below α and the "
                   "robot reset itself.", ""]
+    if "attempt_peaks_png" in files:
+        lines += [f"![highest goal score per attempt]({_rel(files['attempt_peaks_png'], run_dir)})",
+                  "", "The highest goal-classifier score each forward attempt reached, per stage "
+                  "(dotted: α): below α the loop asks nothing.", ""]
     videos = sorted(k for k in files if k.startswith("video_"))
     if videos:
         lines += ["## Rollouts", ""]

@@ -1,0 +1,58 @@
+"""Overlay the highest goal score per Algorithm-1 attempt of several runs (one panel a stage).
+
+Each argument is ``LABEL=RUN``, where RUN is a main-job run folder, a ladder folder (its
+rung-3/4 runs are searched) or any folder holding a ``train/attempts.jsonl``. Prints per
+run and stage: attempts, the share whose peak passed α, the answers, and the attempts after
+the last one above α (a collapsed classifier asks nothing again).
+
+    PYTHONPATH=. .venv/bin/python benchmarks/plot_attempt_peaks.py --out peaks.png \\
+        paper=outputs/runs/a restart=outputs/runs/b [--alpha 0.8]
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from avid_rl.learning.evaluate import plot_attempt_peaks, read_attempt_log
+
+
+def _attempt_log(run: Path) -> Path:
+    found = sorted(run.glob("**/train/attempts.jsonl"))
+    if not found:
+        raise SystemExit(f"no train/attempts.jsonl under {run} (is it an AVID run folder?)")
+    return found[0]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="LABEL=RUN_FOLDER")
+    ap.add_argument("--out", default="attempt_peaks.png")
+    ap.add_argument("--alpha", type=float, default=0.8)
+    args = ap.parse_args(argv)
+    runs = {}
+    for spec in args.runs:
+        label, sep, folder = spec.partition("=")
+        if not sep:
+            raise SystemExit(f"expected LABEL=RUN_FOLDER, got {spec!r}")
+        log = _attempt_log(Path(folder))
+        runs[label] = read_attempt_log(log)
+        for stage in sorted({int(r["stage"]) for r in runs[label]}):
+            fwd = [r for r in runs[label] if int(r["stage"]) == stage and not r.get("reverse")]
+            peak = np.array([float(r.get("max_prob", np.nan)) for r in fwd])
+            above = np.flatnonzero(peak > args.alpha)
+            outcomes = {o: sum(r["outcome"] == o for r in fwd) for o in
+                        ("success", "failure", "none", "intervention")}
+            after = len(fwd) - 1 - above[-1] if len(above) else len(fwd)
+            print(f"{label:>12s} stage {stage}: {len(fwd)} attempts, peak > α in "
+                  f"{len(above) / max(1, len(fwd)):.0%}, outcomes {outcomes}, "
+                  f"{after} attempts after the last peak above α  ({log})")
+    png = plot_attempt_peaks(runs, args.out, alpha=args.alpha)
+    print(f"wrote {png}\nrerun: PYTHONPATH=. .venv/bin/python {shlex.join(sys.argv)}")
+
+
+if __name__ == "__main__":
+    main()
