@@ -3,7 +3,10 @@
 Each argument is ``LABEL=RUN``, where RUN is a main-job run folder, a ladder folder (its
 rung-3/4 runs are searched) or any folder holding a ``train/attempts.jsonl``. Prints per
 run and stage: attempts, the share whose peak passed α, the answers, and the attempts after
-the last one above α (a collapsed classifier asks nothing again).
+the last one above α (a collapsed classifier asks nothing again). Per run it also counts,
+in the loop's own recorded frames (``train/online_data``), those with the cup in the
+fingers and those where each stage's predicate held: a diagnostic that reads the simulator's
+recorded state, never part of AVID's reward.
 
     PYTHONPATH=. .venv/bin/python benchmarks/plot_attempt_peaks.py --out peaks.png \\
         paper=outputs/runs/a restart=outputs/runs/b [--alpha 0.8]
@@ -17,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from avid_rl.data.storage import load_frames
 from avid_rl.learning.evaluate import plot_attempt_peaks, read_attempt_log
+from avid_rl.learning.stagewise import DATA_DIR
 
 
 def _attempt_log(run: Path) -> Path:
@@ -25,6 +30,19 @@ def _attempt_log(run: Path) -> Path:
     if not found:
         raise SystemExit(f"no train/attempts.jsonl under {run} (is it an AVID run folder?)")
     return found[0]
+
+
+def online_truth(train_dir: Path) -> str:
+    """What the loop's own frames held, by the simulator's recorded state."""
+    chunks = sorted((train_dir / DATA_DIR).glob("chunk_*"))
+    if not chunks:
+        return "no online frames"
+    states = [load_frames(c)[0]["state"] for c in chunks]
+    total = sum(len(st["grip"]) for st in states)
+    held = sum(int(st["cup_grasped"].bool().sum()) for st in states if "cup_grasped" in st.keys())
+    done = np.sum([st["predicates"].bool().sum(0).numpy() for st in states], axis=0)
+    return (f"{total} online frames: cup in the fingers in {held}, each stage's predicate "
+            f"held in {done.tolist()}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -50,6 +68,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{label:>12s} stage {stage}: {len(fwd)} attempts, peak > α in "
                   f"{len(above) / max(1, len(fwd)):.0%}, outcomes {outcomes}, "
                   f"{after} attempts after the last peak above α  ({log})")
+        print(f"{label:>12s} {online_truth(log.parent)}")
     png = plot_attempt_peaks(runs, args.out, alpha=args.alpha)
     print(f"wrote {png}\nrerun: PYTHONPATH=. .venv/bin/python {shlex.join(sys.argv)}")
 

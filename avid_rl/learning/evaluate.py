@@ -528,7 +528,7 @@ def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.Pat
 
     Shows what Fig. 5 cannot: whether the classifier stayed just below α (no feedback
     because the reward is too strict) or collapsed to 0 after "no" answers. Markers say
-    how each attempt ended; an intervention without a score leaves a gap.
+    how each attempt ended; an intervention before any score is marked at 0.
     """
     import matplotlib
 
