@@ -58,8 +58,9 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"expected LABEL=RUN_FOLDER, got {spec!r}")
         log = _attempt_log(Path(folder))
         runs[label] = read_attempt_log(log)
-        for stage in sorted({int(r["stage"]) for r in runs[label]}):
-            fwd = [r for r in runs[label] if int(r["stage"]) == stage and not r.get("reverse")]
+        forward = [r for r in runs[label] if not r.get("reverse")]  # what the plot shows
+        for stage in sorted({int(r["stage"]) for r in forward}):
+            fwd = [r for r in forward if int(r["stage"]) == stage]
             peak = np.array([float(r.get("max_prob", np.nan)) for r in fwd])
             above = np.flatnonzero(peak > args.alpha)
             outcomes = {o: sum(r["outcome"] == o for r in fwd) for o in

@@ -399,10 +399,10 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                 t.trace, out / f"trial_{t.trial:02d}_trace.csv"))
     if run_dir is not None and (Path(run_dir) / QUERY_LOG).is_file():
         records = read_query_log(Path(run_dir) / QUERY_LOG)
-        attempts = _attempt_outcomes(Path(run_dir) / ATTEMPT_LOG)
-        png = plot_feedback(records, out / "feedback.png", attempts=attempts)
-        result.files["feedback_png"] = str(png)
         peaks = read_attempt_log(Path(run_dir) / ATTEMPT_LOG)
+        png = plot_feedback(records, out / "feedback.png",
+                            attempts=[r["outcome"] for r in peaks] or None)
+        result.files["feedback_png"] = str(png)
         if any(not r.get("reverse") for r in peaks):
             result.files["attempt_peaks_png"] = str(plot_attempt_peaks(
                 {"": peaks}, out / "attempt_peaks.png", alpha=cfg.alpha))
@@ -511,11 +511,6 @@ def read_attempt_log(path: str | os.PathLike) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _attempt_outcomes(path: Path) -> list[str] | None:
-    records = read_attempt_log(path)
-    return [r["outcome"] for r in records] if records else None
 
 
 _PEAK_MARKERS = {"failure": ("x", "asked: no"), "success": ("o", "asked: yes"),
