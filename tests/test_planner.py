@@ -416,3 +416,37 @@ def test_the_stage_policy_hands_the_planner_the_robots_finger_reading() -> None:
         policy.act(torch.zeros(16, 16, 3, dtype=torch.uint8),
                    {keys.LATENT: torch.zeros(D), "grip": torch.tensor([closure])}, 1)
     assert planner.seen == [True, False]
+
+
+def test_colored_noise_has_unit_variance_and_the_asked_for_smoothness() -> None:
+    """planner.noise_beta's sampler: every step has variance 1 whatever beta; beta 0 is
+    white (no correlation between steps), beta 2 keeps a direction (lag-1 corr > 0.5)."""
+    from avid_rl.planners.cem import colored_noise
+
+    gen = torch.Generator().manual_seed(0)
+    for H in (1, 5, 8):
+        for beta in (0.0, 2.0):
+            x = colored_noise((4000, H, 3), beta, gen)
+            assert x.shape == (4000, H, 3) and x.dtype == torch.float32
+            assert torch.allclose(x.var(0), torch.ones(H, 3), atol=0.1), (H, beta)
+    white, smooth = (colored_noise((4000, 8, 3), b, gen) for b in (0.0, 2.0))
+    lag1 = [float((x[:, 1:] * x[:, :-1]).mean()) for x in (white, smooth)]
+    assert abs(lag1[0]) < 0.05 and lag1[1] > 0.5, lag1
+
+
+def test_noise_beta_smooth_candidates_push_further_in_one_direction() -> None:
+    """A goal the whole horizon must push towards (reward z[0] on the last step), one CEM
+    iteration from few candidates: smooth noise (beta 2) finds plans that go about 1.5x as
+    far as white noise over 20 seeds; a bad beta is refused."""
+    far = {}
+    for beta in (0.0, 2.0):
+        far[beta] = sum(
+            float(LatentCEM(linear_world_model(), lambda z: z[..., 0], action_dim=A, horizon=8,
+                            num_candidates=32, num_elites=4, iterations=1, init_std=0.3,
+                            reward_on="last", seed=seed, noise_beta=beta
+                            ).plan(torch.zeros(1, D))[0, :, 0].sum())
+            for seed in range(20)) / 20
+    assert far[2.0] > 1.3 * far[0.0] > 0, far
+    for bad in (-1.0, True, "pink", 6.0):
+        with pytest.raises(ValueError, match="noise_beta must be"):
+            LatentCEM(linear_world_model(), lambda z: z[..., 0], action_dim=A, noise_beta=bad)

@@ -47,6 +47,34 @@ _ONEDNN_ATTR = {nn.ReLU: "relu"}
 _onednn_ok: bool | None = None
 
 
+def colored_noise(shape: tuple[int, ...], beta: float, generator: torch.Generator,
+                  dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Unit-variance Gaussian noise ``[..., H, A]`` whose time axis (H) has a power
+    spectrum ~ 1/f^beta: 0 is white, 2 a random walk's (iCEM, Pinneri et al. 2020).
+
+    Drawn in the frequency domain with a random phase per frequency, so every step has the
+    same variance; the zero frequency takes the lowest nonzero one's weight, so a
+    sequence's mean does not swamp its shape (so H <= 2 stays white)."""
+    *lead, H, A = shape
+    device = generator.device
+    freqs = torch.fft.rfftfreq(H, dtype=torch.float64, device=device)
+    freqs[0] = freqs[1] if H > 1 else 1.0
+    amplitude = freqs.pow(-beta / 2.0)
+    real_only = torch.zeros_like(freqs, dtype=torch.bool)  # the zero and Nyquist bins
+    real_only[0] = True
+    real_only[-1] |= H % 2 == 0
+    # with norm="ortho", a step's variance is (sum over real bins of w^2 + 2 x the others') / H
+    power = torch.where(real_only, amplitude.square(), 2 * amplitude.square()).sum()
+    amplitude = amplitude * (H / power).sqrt()
+    draw = dict(generator=generator, dtype=torch.float64, device=device)
+    re = torch.randn((*lead, A, freqs.numel()), **draw)
+    im = torch.randn((*lead, A, freqs.numel()), **draw)
+    spectrum = torch.where(real_only, torch.complex(re, torch.zeros_like(im)),
+                           torch.complex(re, im) / 2 ** 0.5) * amplitude
+    noise = torch.fft.irfft(spectrum, n=H, norm="ortho")
+    return noise.transpose(-1, -2).to(dtype).contiguous()
+
+
 def _onednn_linear_available() -> bool:
     """Whether oneDNN's fused linear+activation op (used by inductor) works here, in bf16."""
     global _onednn_ok
@@ -138,6 +166,10 @@ class LatentCEM(LatentPlannerBase):
             paper's log C). Far from the goal log C tells 0.001 from 0.01 as loudly as 0.1
             from 1, so the classifier's guesses on what it never saw steer the plan; C
             leaves them near 0 (``docs/diagnose.md``). False = the paper's.
+        noise_beta: the exponent of the candidates' noise spectrum over the horizon,
+            ~ 1/f^beta (:func:`colored_noise`): 0 draws each step's noise independently
+            (the paper's CEM), 2-3 draws smooth sequences that keep a direction for several
+            steps, as iCEM does for manipulation (Pinneri et al. 2020; ``docs/diagnose.md``).
     """
 
     def __init__(self, model: nn.Module, reward_fn: RewardFn, action_dim: int = 4,
@@ -152,8 +184,14 @@ class LatentCEM(LatentPlannerBase):
                  action_cost: float = 0.0, grip_hold: float = 0.0,
                  grip_dim: int = -1, uncertainty_cost: float = 0.0,
                  ensemble_pessimism: float | None = None, reward_exp: bool = False,
-                 grip_hold_start: str = "plan") -> None:
+                 grip_hold_start: str = "plan", noise_beta: float = 0.0) -> None:
         super().__init__(model, action_dim, in_key, out_key)
+        if (isinstance(noise_beta, bool) or not isinstance(noise_beta, (int, float))
+                or not 0.0 <= noise_beta <= 5.0):
+            raise ValueError(f"noise_beta must be a number in [0, 5] (the candidates' noise "
+                             f"spectrum ~ 1/f^beta over the horizon; 0 = white, the paper's), "
+                             f"got {noise_beta!r}")
+        self.noise_beta = float(noise_beta)
         if action_cost < 0:
             raise ValueError(f"action_cost must be >= 0, got {action_cost}")
         self.action_cost = float(action_cost)
@@ -392,7 +430,10 @@ class LatentCEM(LatentPlannerBase):
             seed = self.generator.initial_seed()
             self.generator = torch.Generator(latent.device).manual_seed(seed)
         for _ in range(self.iterations):
-            noise.normal_(generator=self.generator)
+            if self.noise_beta:
+                noise.copy_(colored_noise(noise.shape, self.noise_beta, self.generator))
+            else:
+                noise.normal_(generator=self.generator)
             torch.addcmul(mean.unsqueeze(1), std.unsqueeze(1), noise, out=actions)
             if self.keep_mean:
                 actions[:, 0] = mean

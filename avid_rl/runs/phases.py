@@ -77,6 +77,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "planner.ensemble_pessimism": ("planner.ensemble_pessimism", None),
     "planner.reward_exp": ("planner.reward_exp", False),
     "planner.grip_hold_start": ("planner.grip_hold_start", "plan"),
+    "planner.noise_beta": ("planner.noise_beta", 0.0),
     "world_model.build.ensemble": ("world_model.build.ensemble", 0),
     "data.robot_random.grip_switch": ("data.robot_random.grip_switch", None),
 }

@@ -26,6 +26,8 @@ ensemble_pessimism: null       # a number β >= 0: roll every candidate out unde
                                # heads' mean return - β * their std (docs/diagnose.md)
 reward_exp: false              # true: score the sum of exp(reward), C rather than the paper's
                                # log C, so far from the goal C's guesses weigh ~0 (diagnose.md)
+noise_beta: 0.0                # candidates' noise ~ 1/f^beta over the horizon: 0 = white (the
+                               # paper's CEM), 2-3 = smooth, iCEM's colored noise (diagnose.md)
 action_low: -1.0
 action_high: 1.0
 fused: true
