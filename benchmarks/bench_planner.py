@@ -4,7 +4,8 @@ Setting (the issue's): N=1000 candidates, 100 elites, 5 iterations, horizon 10, 
 action 4, dynamics 2x256 MLP, reward = a StageClassifiers head (log C(latent)). Prints the
 median plan latency of each planner, the matmul FLOPs of one plan, the achieved GFLOP/s,
 the float32 FLOP bound measured on this machine (a bare addmm chain of the same shapes),
-peak resident memory, and the latency at conf/planner/cem.yaml's defaults.
+peak resident memory, the cost of iCEM's colored noise (``planner.noise_beta``), and the
+latency at conf/planner/cem.yaml's defaults.
 
     .venv/bin/python benchmarks/bench_planner.py [--repeats 15] [--threads 1]
 
@@ -87,6 +88,9 @@ def main(argv: list[str] | None = None) -> None:
         "cem (fp32)": LatentCEM(model, reward, seed=0, **SETTING),
         "cem (bf16)": LatentCEM(model, reward, seed=0, matmul_dtype="bfloat16", **SETTING),
         "cem (fp32, unfused)": LatentCEM(model, reward, seed=0, fused=False, **SETTING),
+        # planner.noise_beta: the colored-noise draw (an FFT per iteration) on top of fp32
+        "cem (fp32, noise_beta=3)": LatentCEM(model, reward, seed=0, noise_beta=3.0,
+                                              **SETTING),
     }
     flops = planners["cem (fp32)"].flops_per_plan()
     chain = flop_bound_chain(model, 1000, 10 * 5)
@@ -122,8 +126,11 @@ def main(argv: list[str] | None = None) -> None:
     ms_b = median_ms(lambda: (cem.reset(), cem.plan(zb)), max(3, a.repeats // 3))
     print(f"cem (fp32), batch of 4 envs in one plan: {ms_b:.1f} ms ({ms_b / 4:.1f} ms per env)")
 
-    cfg = OmegaConf.load(ROOT / "conf" / "planner" / "cem.yaml")
-    kw = {k: v for k, v in OmegaConf.to_container(cfg).items()
+    # the planner's sizes interpolate the config's `search` group: resolve them against it
+    cfg = OmegaConf.create({
+        "search": OmegaConf.load(ROOT / "conf" / "config.yaml").search, "seed": 0,
+        "planner": OmegaConf.load(ROOT / "conf" / "planner" / "cem.yaml")})
+    kw = {k: v for k, v in OmegaConf.to_container(cfg.planner, resolve=True).items()
           if not k.startswith("_") and k != "seed"}
     rl = LatentCEM(model, reward, seed=0, **kw)
     ms_rl = median_ms(lambda: (rl.reset(), rl.act(z)), a.repeats)

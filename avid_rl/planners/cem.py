@@ -53,8 +53,8 @@ def colored_noise(shape: tuple[int, ...], beta: float, generator: torch.Generato
     spectrum ~ 1/f^beta: 0 is white, 2 a random walk's (iCEM, Pinneri et al. 2020).
 
     Drawn in the frequency domain with a random phase per frequency, so every step has the
-    same variance; the zero frequency takes the lowest nonzero one's weight, so a
-    sequence's mean does not swamp its shape (so H <= 2 stays white)."""
+    same variance. The zero frequency takes the lowest nonzero one's weight, so a
+    sequence's mean does not swamp its shape; a horizon of 1 or 2 stays white."""
     *lead, H, A = shape
     device = generator.device
     freqs = torch.fft.rfftfreq(H, dtype=torch.float64, device=device)
