@@ -14,6 +14,7 @@ wraps the rollout in ``torch.compile`` (off by default: compile time dominates s
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import torch
@@ -47,6 +48,22 @@ _ONEDNN_ATTR = {nn.ReLU: "relu"}
 _onednn_ok: bool | None = None
 
 
+@functools.lru_cache(maxsize=16)
+def _noise_spectrum(H: int, beta: float, device: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`colored_noise`'s per-frequency amplitudes (scaled to unit variance per step)
+    and which bins are real only; they depend on the horizon and beta alone, so a planner
+    computes them once, not at every CEM iteration."""
+    freqs = torch.fft.rfftfreq(H, dtype=torch.float64, device=device)
+    freqs[0] = freqs[1] if H > 1 else 1.0
+    amplitude = freqs.pow(-beta / 2.0)
+    real_only = torch.zeros_like(freqs, dtype=torch.bool)  # the zero and Nyquist bins
+    real_only[0] = True
+    real_only[-1] |= H % 2 == 0
+    # with norm="ortho", a step's variance is (sum over real bins of w^2 + 2 x the others') / H
+    power = torch.where(real_only, amplitude.square(), 2 * amplitude.square()).sum()
+    return amplitude * (H / power).sqrt(), real_only
+
+
 def colored_noise(shape: tuple[int, ...], beta: float, generator: torch.Generator,
                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Unit-variance Gaussian noise ``[..., H, A]`` whose time axis (H) has a power
@@ -57,18 +74,10 @@ def colored_noise(shape: tuple[int, ...], beta: float, generator: torch.Generato
     sequence's mean does not swamp its shape; a horizon of 1 or 2 stays white."""
     *lead, H, A = shape
     device = generator.device
-    freqs = torch.fft.rfftfreq(H, dtype=torch.float64, device=device)
-    freqs[0] = freqs[1] if H > 1 else 1.0
-    amplitude = freqs.pow(-beta / 2.0)
-    real_only = torch.zeros_like(freqs, dtype=torch.bool)  # the zero and Nyquist bins
-    real_only[0] = True
-    real_only[-1] |= H % 2 == 0
-    # with norm="ortho", a step's variance is (sum over real bins of w^2 + 2 x the others') / H
-    power = torch.where(real_only, amplitude.square(), 2 * amplitude.square()).sum()
-    amplitude = amplitude * (H / power).sqrt()
+    amplitude, real_only = _noise_spectrum(H, float(beta), str(device))
     draw = dict(generator=generator, dtype=torch.float64, device=device)
-    re = torch.randn((*lead, A, freqs.numel()), **draw)
-    im = torch.randn((*lead, A, freqs.numel()), **draw)
+    re = torch.randn((*lead, A, amplitude.numel()), **draw)
+    im = torch.randn((*lead, A, amplitude.numel()), **draw)
     spectrum = torch.where(real_only, torch.complex(re, torch.zeros_like(im)),
                            torch.complex(re, im) / 2 ** 0.5) * amplitude
     noise = torch.fft.irfft(spectrum, n=H, norm="ortho")
