@@ -768,9 +768,41 @@ def test_hard_negative_mining_lowers_c_on_near_misses() -> None:
     assert medians[1] > 0.9 and medians[16] < 0.8, medians
 
 
+@pytest.mark.parametrize("prior", [0.0, 0.1])
+def test_unlabelled_prior_lets_c_fire_on_the_robots_own_unlabelled_successes(prior: float
+                                                                            ) -> None:
+    """classifier.build.unlabelled_prior: ten positives carry a small offset (the
+    translation's look); a tenth of the background is the same success without it (random
+    frames with the cup in the gripper). As negatives (the paper) they get C below 0.5;
+    as unlabelled with the prior, above it, while the rest of the background stays low."""
+    g = torch.Generator().manual_seed(0)
+    D = 4
+    pos = 0.1 * torch.randn(10, D, generator=g)
+    pos[:, 1] += 1.0
+    successes = 0.1 * torch.randn(500, D, generator=g)
+    far = 3.0 + torch.randn(4500, D, generator=g)
+    c = StageClassifiers(num_stages=1, latent_dim=D, hidden=[64], steps=1000, seed=0,
+                         unlabelled_prior=prior)
+    c.add_positives(1, pos)
+    c.set_background(torch.cat([far, successes]))
+    c.fit(stages=[1])
+    with torch.no_grad():
+        on_successes, on_far = float(c.prob(successes, 1).median()), c.prob(far, 1)
+    assert float((on_far > 0.5).float().mean()) < 0.05, on_far
+    if prior == 0.0:
+        assert on_successes < 0.3, on_successes
+    else:
+        assert on_successes > 0.7, on_successes
+
+
 @pytest.mark.parametrize("kwargs, match", [({"hard_negatives": 0}, "hard_negatives"),
                                            ({"labelled_negative_share": 1.0},
-                                            "labelled_negative_share")])
+                                            "labelled_negative_share"),
+                                           ({"unlabelled_prior": 1.0}, "unlabelled_prior"),
+                                           ({"unlabelled_prior": True}, "unlabelled_prior"),
+                                           ({"unlabelled_prior": [0.1]}, "one value per"),
+                                           ({"unlabelled_prior": 0.1, "hard_negatives": 4},
+                                            "hard_negatives=1")])
 def test_bad_negative_sampling_is_refused(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         StageClassifiers(num_stages=1, latent_dim=4, **kwargs)

@@ -77,7 +77,8 @@ class StageClassifiers(nn.Module):
                  other_positives_as_negatives: bool = True, head: str = "mlp",
                  metric_rank: int | None = None, hard_negatives: int = 1,
                  labelled_negative_share: float = 0.0, success_heads: bool = False,
-                 reward: str = "soft", seed: int = 0) -> None:
+                 reward: str = "soft", unlabelled_prior: float | Sequence[float] = 0.0,
+                 seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
@@ -95,6 +96,11 @@ class StageClassifiers(nn.Module):
         if not 0.0 <= float(labelled_negative_share) < 1.0:
             raise ValueError(f"labelled_negative_share must be in [0, 1), got "
                              f"{labelled_negative_share!r}")
+        self.unlabelled_prior = _priors(unlabelled_prior, num_stages)
+        if any(p > 0 for p in self.unlabelled_prior) and int(hard_negatives) > 1:
+            raise ValueError("unlabelled_prior > 0 treats the background as unlabelled, and "
+                             "hard-negative mining would draw its likeliest positives as "
+                             "negatives: use hard_negatives=1 with it")
         # negatives per minibatch: draw hard_negatives times as many and keep the ones C
         # scores highest (online hard-negative mining); and this share of them from the
         # explicitly labelled negatives (false successes, EXPLORE "no"s) whenever there are
@@ -288,7 +294,8 @@ class StageClassifiers(nn.Module):
             self._check(stage)
             pos = latents(self.positives[stage])
             labelled = latents(self.negatives[stage])
-            neg = [*latents(self.background), *labelled]
+            background = latents(self.background)
+            neg = [*background, *labelled]
             if self.other_positives_as_negatives:
                 for j, p in enumerate(self.positives):
                     if j != stage:
@@ -308,11 +315,13 @@ class StageClassifiers(nn.Module):
             if restart:
                 self._restart_head(int(stage), device)
             targets = targets.to(device)
-            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps, targets, lab)
+            n_unlabelled = len(background[0]) if background else 0
+            losses[int(stage)] = self._fit_head(int(stage), pos, neg, steps, targets, lab,
+                                                n_unlabelled=n_unlabelled)
             hard = targets >= 1.0
             if self.success is not None and bool(hard.any()):
                 self._fit_head(int(stage), pos[hard], neg, steps, targets[hard], lab,
-                               heads=self.success)
+                               heads=self.success, n_unlabelled=n_unlabelled)
         return losses
 
     def _restart_head(self, stage: int, device: torch.device) -> None:
@@ -331,15 +340,18 @@ class StageClassifiers(nn.Module):
         return torch.ones(0 if self.positives[stage] is None else len(self.positives[stage]))
 
     def _negative_batch(self, stage: int, neg: torch.Tensor, labelled: torch.Tensor | None,
-                        n: int, heads: nn.ModuleList | None = None) -> torch.Tensor:
+                        n: int, heads: nn.ModuleList | None = None, n_unlabelled: int = 0
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """``n`` negatives for one step: ``labelled_negative_share`` of them from the
         labelled negatives (when any), the rest uniform over all negatives; with
-        ``hard_negatives = m`` each part is the top 1/m by logit of m times as many draws."""
+        ``hard_negatives = m`` each part is the top 1/m by logit of m times as many draws.
+        Also a bool mask of the ones drawn from the first ``n_unlabelled`` rows of ``neg``
+        (the background)."""
         n_lab = 0
         if labelled is not None and len(labelled) and self.labelled_negative_share > 0:
             n_lab = min(n - 1, max(1, round(n * self.labelled_negative_share)))
-        parts = []
-        for source, k in ((labelled, n_lab), (neg, n - n_lab)):
+        parts, masks = [], []
+        for source, k, in_pool in ((labelled, n_lab, 0), (neg, n - n_lab, n_unlabelled)):
             if k <= 0:
                 continue
             idx = torch.randint(len(source), (k * self.hard_negatives,),
@@ -347,13 +359,15 @@ class StageClassifiers(nn.Module):
             x = source[idx]
             if self.hard_negatives > 1:
                 with torch.no_grad():
-                    x = x[self._logits(x, stage, heads or self.heads).topk(k).indices]
+                    top = self._logits(x, stage, heads or self.heads).topk(k).indices
+                x, idx = x[top], idx[top]
             parts.append(x)
-        return torch.cat(parts)
+            masks.append(idx < in_pool)
+        return torch.cat(parts), torch.cat(masks)
 
     def _fit_head(self, stage: int, pos: torch.Tensor, neg: torch.Tensor, steps: int,
                   targets: torch.Tensor, labelled: torch.Tensor | None = None,
-                  heads: nn.ModuleList | None = None) -> float:
+                  heads: nn.ModuleList | None = None, n_unlabelled: int = 0) -> float:
         if heads is None:  # the reward's head sets the input standardisation both share
             heads = self.heads
             both = torch.cat([pos, neg])
@@ -367,14 +381,20 @@ class StageClassifiers(nn.Module):
         opt = torch.optim.Adam(head.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         half = max(1, self.batch_size // 2)
         loss = torch.zeros(())
+        prior = self.unlabelled_prior[stage]
         for _ in range(steps):
             ip = torch.randint(len(pos), (half,), generator=self.generator)
-            x = torch.cat([pos[ip.to(pos.device)],
-                           self._negative_batch(stage, neg, labelled, half, heads)])
+            negatives, unlabelled = self._negative_batch(stage, neg, labelled, half, heads,
+                                                         n_unlabelled)
+            x = torch.cat([pos[ip.to(pos.device)], negatives])
             if self.noise_std > 0:
                 x = x + self.noise_std * torch.randn(x.shape, generator=self.generator).to(x)
             y = torch.cat([targets[ip.to(targets.device)], torch.zeros(half).to(targets)]).to(x)
-            loss = F.binary_cross_entropy_with_logits(self._logits(x, stage, heads), y)
+            logits = self._logits(x, stage, heads)
+            if prior > 0:
+                loss = nn_pu_loss(logits[:half], y[:half], logits[half:], unlabelled, prior)
+            else:
+                loss = F.binary_cross_entropy_with_logits(logits, y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -405,6 +425,49 @@ class StageClassifiers(nn.Module):
             state.get(f"positive_targets_{i}", None if p is None else torch.ones(len(p)))
             for i, p in enumerate(self.positives)]
         self.negatives = [state.get(f"negatives_{i}") for i in range(self.num_stages + 1)]
+
+
+def _priors(prior: float | Sequence[float], num_stages: int) -> list[float]:
+    """One unlabelled prior per stage C_0..C_S from a number or a list of S+1."""
+    if isinstance(prior, bool) or isinstance(prior, str):
+        raise ValueError(f"unlabelled_prior must be a number in [0, 1) or a list of "
+                         f"{num_stages + 1}, got {prior!r}")
+    values = [prior] * (num_stages + 1) if isinstance(prior, int | float) else list(prior)
+    if len(values) != num_stages + 1:
+        raise ValueError(f"unlabelled_prior needs one value per classifier C_0..C_{num_stages} "
+                         f"({num_stages + 1}), got {len(values)}: {values!r}")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v < 1.0:
+            raise ValueError(f"unlabelled_prior values must be numbers in [0, 1), got {v!r}")
+    return [float(v) for v in values]
+
+
+def nn_pu_loss(pos_logits: torch.Tensor, pos_targets: torch.Tensor, neg_logits: torch.Tensor,
+               unlabelled: torch.Tensor, prior: float) -> torch.Tensor:
+    """Class-balanced non-negative PU risk (Kiryo et al. 2017) for one minibatch.
+
+    The negatives drawn from the background (``unlabelled``) are unlabelled: a share
+    ``prior`` of them are successes. Their negative risk is estimated as
+    ``(R_u^- - prior * R_p^-) / (1 - prior)``, the positives' loss as negatives removed; the
+    labelled negatives (key-press "no"s, other stages' positives) keep their plain loss.
+    Where the estimate goes below 0 (the head has begun to fit the unlabelled successes as
+    negatives), the step instead pushes it back up, as nnPU's defitting step does.
+    """
+    risk_pos = F.binary_cross_entropy_with_logits(pos_logits, pos_targets)  # as without PU
+    weight = pos_targets / pos_targets.sum().clamp(min=1e-6)  # a soft label: a success's odds
+    pos_as_neg = (weight * F.binary_cross_entropy_with_logits(
+        pos_logits, torch.zeros_like(pos_logits), reduction="none")).sum()
+    neg_loss = F.binary_cross_entropy_with_logits(neg_logits, torch.zeros_like(neg_logits),
+                                                  reduction="none")
+    n_u, n_l = int(unlabelled.sum()), int((~unlabelled).sum())
+    labelled = neg_loss[~unlabelled].mean() if n_l else neg_loss.new_zeros(())
+    if n_u == 0:
+        return 0.5 * risk_pos + 0.5 * labelled
+    risk_unl = (neg_loss[unlabelled].mean() - prior * pos_as_neg) / (1.0 - prior)
+    if float(risk_unl.detach()) < 0:
+        return -risk_unl
+    risk_neg = (n_u * risk_unl + n_l * labelled) / (n_u + n_l)
+    return 0.5 * risk_pos + 0.5 * risk_neg
 
 
 @torch.no_grad()

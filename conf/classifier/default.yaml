@@ -28,6 +28,12 @@ build:
   # before), success (the success head) or both (the sum of the two log C). At a handle the
   # soft head prefers the open fingers beside it to the grasp. docs/diagnose.md.
   reward: soft
+  # The expected share of stage successes among the robot's unlabelled frames (the random
+  # data and the loop's unanswered frames): > 0 treats them as unlabelled, not negatives
+  # (non-negative PU learning, Kiryo et al. 2017), since random data with the cup in the
+  # gripper holds stage 1 done; a number, or one per C_0..C_S. 0 = the paper (all negatives).
+  # Needs hard_negatives: 1. docs/diagnose.md.
+  unlabelled_prior: 0.0
   seed: ${seed}
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
