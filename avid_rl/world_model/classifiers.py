@@ -429,7 +429,7 @@ class StageClassifiers(nn.Module):
 
 def _priors(prior: float | Sequence[float], num_stages: int) -> list[float]:
     """One unlabelled prior per stage C_0..C_S from a number or a list of S+1."""
-    if isinstance(prior, bool) or isinstance(prior, str):
+    if isinstance(prior, bool | str):
         raise ValueError(f"unlabelled_prior must be a number in [0, 1) or a list of "
                          f"{num_stages + 1}, got {prior!r}")
     values = [prior] * (num_stages + 1) if isinstance(prior, int | float) else list(prior)
