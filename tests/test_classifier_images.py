@@ -113,3 +113,35 @@ def test_bad_images_are_refused() -> None:
         c.add_positives(5, torch.zeros(1, 32, 32, 3, dtype=torch.uint8))
     with pytest.raises(ValueError, match="latents"):
         c.fit(encode=lambda x: torch.zeros(x.shape[0], 3))
+
+
+def test_image_shift_fits_on_shifted_copies_and_keeps_the_stored_images() -> None:
+    """classifier.build.image_shift: fit encodes positive_copies shifted copies of each
+    positive and one of every other image, each a crop of the edge-padded original; the
+    stored images (the checkpoint's) stay as they were."""
+    from avid_rl.images import random_shift
+
+    g = torch.Generator().manual_seed(0)
+    pos = torch.randint(0, 256, (3, 12, 12, 3), generator=g, dtype=torch.uint8)
+    background = torch.randint(0, 256, (20, 12, 12, 3), generator=g, dtype=torch.uint8)
+    seen: list[torch.Tensor] = []
+
+    def encode(x: torch.Tensor) -> torch.Tensor:
+        seen.append(x.clone())
+        return x.float().mean((1, 2))  # [N, 3]
+
+    c = StageClassifiers(num_stages=1, latent_dim=3, hidden=[8], steps=5, seed=0,
+                         image_shift=2, positive_copies=4)
+    c.add_positives(1, pos)
+    c.set_background(background)
+    c.fit(encode, stages=[1])
+    assert torch.equal(c.positives[1], pos) and torch.equal(c.background, background)
+    shifted_pos = next(x for x in seen if len(x) == 12)  # 3 positives x 4 copies
+    assert shifted_pos.dtype == torch.uint8 and any(len(x) == 20 for x in seen)
+    padded = torch.nn.functional.pad(pos.permute(0, 3, 1, 2).float(), (2,) * 4,
+                                     mode="replicate")
+    for i, image in enumerate(shifted_pos.permute(0, 3, 1, 2).float()):
+        crops = [padded[i % 3, :, y:y + 12, x:x + 12] for y in range(5) for x in range(5)]
+        assert any(torch.equal(image, crop) for crop in crops), i
+    assert not all(torch.equal(shifted_pos[i], pos[i % 3]) for i in range(12))
+    assert random_shift(pos, 0, g) is pos

@@ -795,6 +795,56 @@ def test_unlabelled_prior_lets_c_fire_on_the_robots_own_unlabelled_successes(pri
         assert on_successes > 0.7, on_successes
 
 
+def _squares(corners: torch.Tensor, channel: int, g: torch.Generator) -> torch.Tensor:
+    """uint8 [N, 16, 16, 3] noisy images, each with a 2 x 2 square of ``channel`` at a
+    corner."""
+    images = torch.randint(0, 60, (len(corners), 16, 16, 3), generator=g).to(torch.uint8)
+    for i, (y, x) in enumerate(corners.tolist()):
+        images[i, y:y + 2, x:x + 2, channel] = 255
+    return images
+
+
+@pytest.mark.parametrize("shift", [0, 3])
+def test_image_shift_lets_c_fire_on_a_goal_a_few_pixels_off(shift: int) -> None:
+    """classifier.build.image_shift: ten positives (a red square at ten places) against
+    red squares at least 6 pixels from all of them and blue squares anywhere. Without
+    shifts C knows the ten places' pixels only and stays below 0.5 on the red square two
+    pixels off each (measured 0.10); with shifts of up to 3 pixels it passes 0.5 there
+    (0.99), and the background stays below 0.5 either way."""
+    g = torch.Generator().manual_seed(0)
+    corners = torch.randint(5, 10, (10, 2), generator=g)
+    candidates = torch.randint(0, 15, (6000, 2), generator=g)
+    apart = (candidates[:, None] - corners[None]).abs().amax(-1).amin(1) >= 6
+    background = torch.cat([_squares(candidates[apart][:1000], 0, g),
+                            _squares(torch.randint(0, 15, (1000, 2), generator=g), 2, g)])
+    c = StageClassifiers(num_stages=1, latent_dim=16 * 16 * 3, hidden=[16], steps=600,
+                         seed=0, image_shift=shift, positive_copies=8 if shift else 1)
+    c.add_positives(1, _squares(corners, 0, g))
+    c.set_background(background)
+
+    def encode(x: torch.Tensor) -> torch.Tensor:
+        return x.float().flatten(1) / 255
+
+    c.fit(encode, stages=[1])
+    with torch.no_grad():
+        near = _squares(corners + torch.tensor([2, -2]), 0, g)
+        on_near = float(c.prob(encode(near), 1).median())
+        on_background = c.prob(encode(background), 1)
+    assert float((on_background > 0.5).float().mean()) < 0.05, on_background
+    if shift:
+        assert on_near > 0.5, on_near
+    else:
+        assert on_near < 0.5, on_near
+
+
+def test_image_shift_needs_images_and_an_encoder() -> None:
+    c = StageClassifiers(num_stages=1, latent_dim=4, image_shift=2)
+    c.add_positives(1, torch.randn(5, 4))
+    c.set_background(torch.randn(50, 4))
+    with pytest.raises(ValueError, match="image_shift needs images"):
+        c.fit(stages=[1])
+
+
 @pytest.mark.parametrize("kwargs, match", [({"hard_negatives": 0}, "hard_negatives"),
                                            ({"labelled_negative_share": 1.0},
                                             "labelled_negative_share"),
@@ -802,7 +852,12 @@ def test_unlabelled_prior_lets_c_fire_on_the_robots_own_unlabelled_successes(pri
                                            ({"unlabelled_prior": True}, "unlabelled_prior"),
                                            ({"unlabelled_prior": [0.1]}, "one value per"),
                                            ({"unlabelled_prior": 0.1, "hard_negatives": 4},
-                                            "hard_negatives=1")])
+                                            "hard_negatives=1"),
+                                           ({"image_shift": -1}, "image_shift"),
+                                           ({"image_shift": True}, "image_shift"),
+                                           ({"image_shift": 1.5}, "image_shift"),
+                                           ({"positive_copies": 0}, "positive_copies"),
+                                           ({"positive_copies": 4}, "needs image_shift|unless")])
 def test_bad_negative_sampling_is_refused(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         StageClassifiers(num_stages=1, latent_dim=4, **kwargs)

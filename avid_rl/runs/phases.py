@@ -65,6 +65,8 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "classifier.build.success_heads": ("classifier.build.success_heads", False),
     "classifier.build.reward": ("classifier.build.reward", "soft"),
     "classifier.build.unlabelled_prior": ("classifier.build.unlabelled_prior", 0.0),
+    "classifier.build.image_shift": ("classifier.build.image_shift", 0),
+    "classifier.build.positive_copies": ("classifier.build.image_shift", 0),
     "classifier.train.approach_scale": ("classifier.train.approach_scale", 1.0),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
     "instructions.delay": ("instructions.delay", 0),

@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 
 from avid_rl import keys
 from avid_rl.files import CHECKPOINT, save_checkpoint, save_figure
+from avid_rl.images import random_shift
 from avid_rl.translation.networks import CycleGAN, ImagePool, to_float, to_uint8
 
 CHECKPOINT_FORMAT = 1
@@ -147,13 +148,8 @@ def augment(x: torch.Tensor, aug: Mapping[str, Any], generator: torch.Generator)
     ``x`` is float ``[B, 3, H, W]`` in [-1, 1]; random draws come from ``generator`` so a
     resumed run continues the same stream.
     """
-    b, _, h, w = x.shape
-    shift = int(aug.get("shift", 0))
-    if shift > 0:
-        padded = F.pad(x, (shift,) * 4, mode="replicate")
-        offs = torch.randint(0, 2 * shift + 1, (b, 2), generator=generator)
-        x = torch.stack([padded[i, :, oy:oy + h, ox:ox + w]
-                         for i, (oy, ox) in enumerate(offs.tolist())])
+    b = x.shape[0]
+    x = random_shift(x, int(aug.get("shift", 0)), generator)
     bright = float(aug.get("brightness", 0.0))
     if bright > 0:
         x = x + (torch.rand(b, 1, 1, 1, generator=generator) * 2 - 1).to(x) * 2 * bright

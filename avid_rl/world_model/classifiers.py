@@ -25,6 +25,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from avid_rl.images import random_shift
+
 Encoder = Callable[[torch.Tensor], torch.Tensor]
 """uint8 pixels ``[B, H, W, 3]`` -> latents ``[B, D]`` (the current encoder's mean)."""
 
@@ -78,7 +80,7 @@ class StageClassifiers(nn.Module):
                  metric_rank: int | None = None, hard_negatives: int = 1,
                  labelled_negative_share: float = 0.0, success_heads: bool = False,
                  reward: str = "soft", unlabelled_prior: float | Sequence[float] = 0.0,
-                 seed: int = 0) -> None:
+                 image_shift: int = 0, positive_copies: int = 1, seed: int = 0) -> None:
         super().__init__()
         if num_stages < 1 or latent_dim < 1:
             raise ValueError("need num_stages >= 1 and latent_dim >= 1, "
@@ -97,6 +99,18 @@ class StageClassifiers(nn.Module):
             raise ValueError(f"labelled_negative_share must be in [0, 1), got "
                              f"{labelled_negative_share!r}")
         self.unlabelled_prior = _priors(unlabelled_prior, num_stages)
+        # random shifts of every training image at each fit (DrQ's augmentation): ten
+        # instruction images leave C_i a bump at each one's exact pixels, and the robot's
+        # own goal frames, a few pixels off, fall beside them; each positive is drawn
+        # positive_copies times, every other image once
+        for name, value, low in (("image_shift", image_shift, 0),
+                                 ("positive_copies", positive_copies, 1)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if positive_copies > 1 and image_shift == 0:
+            raise ValueError("positive_copies > 1 repeats the same latents unless "
+                             "image_shift > 0: set image_shift, or positive_copies=1")
+        self.image_shift, self.positive_copies = int(image_shift), int(positive_copies)
         if any(p > 0 for p in self.unlabelled_prior) and int(hard_negatives) > 1:
             raise ValueError("unlabelled_prior > 0 treats the background as unlabelled, and "
                              "hard-negative mining would draw its likeliest positives as "
@@ -279,11 +293,11 @@ class StageClassifiers(nn.Module):
         device = next(self.parameters()).device
         cache: dict[int, torch.Tensor] = {}  # each stored tensor encoded once per fit
 
-        def latents(images: torch.Tensor | None) -> list[torch.Tensor]:
+        def latents(images: torch.Tensor | None, copies: int = 1) -> list[torch.Tensor]:
             if images is None or len(images) == 0:
                 return []
             if id(images) not in cache:
-                z = encode_in_batches(encode, images)
+                z = encode_in_batches(encode, self._shifted(images, copies, encode is None))
                 if z.ndim != 2 or z.shape[1] != self.latent_dim:
                     raise ValueError(f"encode must give latents [N, {self.latent_dim}], got "
                                      f"{tuple(z.shape)}")
@@ -292,18 +306,19 @@ class StageClassifiers(nn.Module):
 
         for stage in (range(self.num_stages + 1) if stages is None else stages):
             self._check(stage)
-            pos = latents(self.positives[stage])
+            copies = self.positive_copies
+            pos = latents(self.positives[stage], copies)
             labelled = latents(self.negatives[stage])
             background = latents(self.background)
             neg = [*background, *labelled]
             if self.other_positives_as_negatives:
                 for j, p in enumerate(self.positives):
                     if j != stage:
-                        neg += latents(p)
+                        neg += latents(p, copies)
             if not pos or not neg:
                 losses[int(stage)] = float("nan")
                 continue
-            targets = self._targets(stage)
+            targets = self._targets(stage).repeat(copies)
             more_pos, more_neg = (extra_latents or {}).get(int(stage), (None, None))
             if more_pos is not None and len(more_pos):
                 pos = [torch.cat([pos[0], more_pos.to(pos[0])])]
@@ -323,6 +338,18 @@ class StageClassifiers(nn.Module):
                 self._fit_head(int(stage), pos[hard], neg, steps, targets[hard], lab,
                                heads=self.success, n_unlabelled=n_unlabelled)
         return losses
+
+    def _shifted(self, images: torch.Tensor, copies: int, features: bool) -> torch.Tensor:
+        """``images`` ``copies`` times over, each randomly shifted by up to ``image_shift``
+        pixels (``images`` itself when shifts are off)."""
+        if self.image_shift == 0:
+            return images
+        if features or images.ndim != 4 or images.shape[-1] != 3:
+            raise ValueError(f"image_shift needs images [N, H, W, 3] and an encoder, got "
+                             f"items of shape {tuple(images.shape[1:])}"
+                             + (" as features (encode=None)" if features else ""))
+        chw = images.repeat(copies, 1, 1, 1).permute(0, 3, 1, 2)
+        return random_shift(chw, self.image_shift, self.generator).permute(0, 2, 3, 1)
 
     def _restart_head(self, stage: int, device: torch.device) -> None:
         # seeded from the sampler's generator, so a resumed run restarts as an unbroken one
