@@ -34,6 +34,13 @@ build:
   # gripper holds stage 1 done; a number, or one per C_0..C_S. 0 = the paper (all negatives).
   # Needs hard_negatives: 1. docs/diagnose.md.
   unlabelled_prior: 0.0
+  # Shift every training image by up to this many pixels at each fit (replicate-padded
+  # random crops, DrQ's augmentation), so that ten instruction images teach C_i more than
+  # a bump at each one's exact pixels; 0 = the paper (no augmentation). docs/diagnose.md.
+  image_shift: 0
+  # ... and draw each positive this many times (each with its own shift); every other
+  # image is drawn once. Needs image_shift > 0.
+  positive_copies: 1
   seed: ${seed}
 train:
   steps: 500                   # steps per (re)fit in the stage-wise trainer
