@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 
 class ConfigError(ValueError):
@@ -134,9 +134,16 @@ def _ensemble(cfg: DictConfig) -> None:
 
 def _instructions(cfg: DictConfig) -> None:
     delay = OmegaConf.select(cfg, "instructions.delay", default=0)
-    if not isinstance(delay, int) or isinstance(delay, bool) or delay < 0:
+    stages = OmegaConf.select(cfg, "task.num_stages", default=None)
+    values = list(delay) if isinstance(delay, ListConfig) else [delay]
+    if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in values):
         raise ValueError(f"instructions.delay={delay!r}: must be a whole number of steps >= 0 "
-                         "(0 = the first frame each stage is done)")
+                         "(0 = the first frame each stage is done), or a list of them, one "
+                         "per stage")
+    if isinstance(delay, ListConfig) and stages is not None and len(values) != int(stages):
+        raise ValueError(f"instructions.delay={list(values)}: a list needs one value per stage "
+                         f"of task {OmegaConf.select(cfg, 'task.name')!r} ({stages}), got "
+                         f"{len(values)}")
 
 
 def _translator(cfg: DictConfig) -> Any:

@@ -199,7 +199,7 @@ def main() -> None:
         load_trained(train, LatentModel(world_model, to_plain(cfg.world_model.train), train),
                      clf)  # into world_model and clf in place
     alpha = float(cfg.algorithm.alpha)
-    delay = int(cfg.instructions.delay)
+    delays = cfg.instructions.delay  # one number, or one per stage 1..S
     planner = build_planner(cfg, world_model).planner
     instructions = load_instructions(summary["instructions"])
     demos = load_dataset(summary["data"], "robot_demos").frames.to_tensordict()
@@ -222,7 +222,9 @@ def main() -> None:
             own = clf.prob(encode(world_model, instructions[s]), s)
             c_demo, c_robot = clf.prob(z_demo, s), clf.prob(z_robot, s)
             hits, early, curves = onset_windows(c_demo, lab_demo[:, s],
-                                                demos.get(keys.EPISODE).flatten(), delay)
+                                                demos.get(keys.EPISODE).flatten(),
+                                                int(delays if isinstance(delays, int)
+                                                    else delays[s - 1]))
             before, after = at_goal_frames(lab_demo[:, s], demos.get(keys.EPISODE).flatten(),
                                            demos.get((keys.STATE, "ee_pos")))
             pos = lab_robot[:, s]

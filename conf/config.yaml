@@ -120,6 +120,7 @@ data:
 # time step t_i). Recorded demos mark the first frame a stage is done; `delay` moves each
 # mark that many steps later (never past the next stage's mark), to where a person would
 # say the stage is completed: "cup picked up" with the cup up, not 4 cm off the table.
+# One number for every stage, or a list of one per stage 1..S (e.g. [0,3,0,0,0]).
 instructions: {delay: 0}
 
 # job=ingest: ingest.videos=<folder of mp4/gif/frame folders> ingest.stages=<yaml: name -> steps>

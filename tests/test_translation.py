@@ -444,3 +444,11 @@ def test_delayed_instruction_marks_move_later_but_never_past_the_next_stage() ->
     assert images[1][:, 0, 0, 0].tolist() == [5]  # one_demo's pixels hold the frame index
     with pytest.raises(ValueError, match="delay"):
         delay_instructions(frames, -1)
+    # one delay per stage (the user's t_i, picked per stage): stage 2 only
+    assert marks(delay_instructions(two_demos, [0, 2])) == {0: [0, 10], 1: [3, 13],
+                                                            2: [8, 18]}
+    assert delay_instructions(frames, [0, 0]) is frames
+    for bad, match in (([1], "one value per stage"), ([1, -1], ">= 0"), ([1, True], ">= 0"),
+                       ("2", "whole number")):
+        with pytest.raises(ValueError, match=match):
+            delay_instructions(frames, bad)

@@ -43,6 +43,8 @@ def _cfg(tmp: Path, *overrides: str):
       "world_model.train.refit_steps=5"], "ensemble_pessimism must be"),
     (["+world_model.train.stepz=3"], "stepz"),
     (["instructions.delay=1.5"], "instructions.delay"),
+    (["instructions.delay=[1,2]"], "one value per stage"),
+    (["instructions.delay=[1,-2,0]"], "instructions.delay"),
     (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),

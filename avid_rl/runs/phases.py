@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset
@@ -226,12 +226,15 @@ def load_dataset(data: dict[str, Any], name: str) -> FrameDataset:
 
 def with_instruction_marks(cfg: DictConfig, demos: Any) -> Any:
     """Human demo frames with their instruction marks where ``cfg.instructions`` puts them
-    (``delay`` steps after each stage's first frame; 0: on it, as recorded). AVID's phases
+    (``delay`` steps after each stage's first frame, one number or one per stage; 0: on
+    it, as recorded). AVID's phases
     and the comparison methods both read the marks through this."""
     from avid_rl.translation import delay_instructions
 
-    return delay_instructions(demos, int(OmegaConf.select(cfg, "instructions.delay",
-                                                          default=0)))
+    delay = OmegaConf.select(cfg, "instructions.delay", default=0)
+    if isinstance(delay, ListConfig):
+        delay = [int(d) for d in delay]
+    return delay_instructions(demos, delay)
 
 
 def instruction_demos(cfg: DictConfig, data: dict[str, Any]) -> Any:

@@ -28,32 +28,50 @@ def _check_frames(frames: TensorDictBase) -> None:
         raise ValueError(f"frames must be flat [N], got batch size {tuple(frames.batch_size)}")
 
 
-def delay_instructions(frames: TensorDictBase, delay: int) -> TensorDictBase:
+def delay_instructions(frames: TensorDictBase, delay: int | Sequence[int]) -> TensorDictBase:
     """``frames`` with every stage's instruction mark (i >= 1) moved ``delay`` steps later.
 
     The paper's user picks the frame where a stage is *completed*; a scripted demo marks
     the first frame its predicate holds, where "cup picked up" is a cup 4 cm off the
-    table and looks like the open fingers around it (docs/diagnose.md). A mark never moves
-    past the frame before the next stage's mark or the demo's last frame, so the marks
-    keep their order; stage 0 stays on the first frame. ``delay=0`` returns ``frames``.
+    table and looks like the open fingers around it (docs/diagnose.md). ``delay`` is one
+    number for every stage or a list of one per stage 1..S (the user's t_i, picked per
+    stage: a drawer first counted open is still only a hand's width open). A mark never
+    moves past the frame before the next stage's mark or the demo's last frame, so the
+    marks keep their order; stage 0 stays on the first frame. No delay returns ``frames``.
     """
     _check_frames(frames)
-    if delay < 0:
-        raise ValueError(f"instruction delay must be >= 0 steps, got {delay}")
-    if delay == 0:
-        return frames
     instr, episode = frames.get(keys.INSTRUCTION), frames.get(keys.EPISODE)
+    stages = int(instr.max()) if instr.numel() else 0
+    delays = _delays(delay, stages)
+    if not any(delays.values()):
+        return frames
     moved = torch.full_like(instr, -1)
     for ep in torch.unique(episode).tolist():
         idx = torch.nonzero(episode == ep).flatten()  # the demo's frames, in time order
         at = {int(instr[j]): k for k, j in enumerate(idx.tolist()) if instr[j] >= 0}
         for stage, k in at.items():
             if stage > 0:
-                k = min(k + delay, at.get(stage + 1, idx.numel()) - 1)
+                k = min(k + delays[stage], at.get(stage + 1, idx.numel()) - 1)
             moved[idx[k]] = stage
     out = frames.clone(False)
     out.set(keys.INSTRUCTION, moved)
     return out
+
+
+def _delays(delay: int | Sequence[int], stages: int) -> dict[int, int]:
+    """{stage: steps} for stages 1..``stages`` from one number or a list of one per stage."""
+    if isinstance(delay, bool) or not isinstance(delay, int | Sequence) or isinstance(delay,
+                                                                                     str):
+        raise ValueError(f"instruction delay must be a whole number of steps >= 0 or a list "
+                         f"of one per stage, got {delay!r}")
+    values = [delay] * stages if isinstance(delay, int) else list(delay)
+    if not isinstance(delay, int) and len(values) < stages:
+        raise ValueError(f"instruction delay needs one value per stage, and the demos mark "
+                         f"stages 1..{stages}; got {len(values)}: {values!r}")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"instruction delay must be whole numbers of steps >= 0, got {v!r}")
+    return {i + 1: v for i, v in enumerate(values)}
 
 
 def instruction_images(frames: TensorDictBase, translate: Callable
