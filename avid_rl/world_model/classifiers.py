@@ -349,7 +349,9 @@ class StageClassifiers(nn.Module):
                              f"items of shape {tuple(images.shape[1:])}"
                              + (" as features (encode=None)" if features else ""))
         chw = images.repeat(copies, 1, 1, 1).permute(0, 3, 1, 2)
-        return random_shift(chw, self.image_shift, self.generator).permute(0, 2, 3, 1)
+        # in parts: the padding is float, and the background holds thousands of frames
+        return torch.cat([random_shift(part, self.image_shift, self.generator)
+                          for part in chw.split(1024)]).permute(0, 2, 3, 1)
 
     def _restart_head(self, stage: int, device: torch.device) -> None:
         # seeded from the sampler's generator, so a resumed run restarts as an unbroken one
