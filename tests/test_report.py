@@ -103,6 +103,25 @@ def test_attempt_peaks_plot_one_panel_per_stage(tmp_path) -> None:
         plot_attempt_peaks({"a": log[3:4]}, tmp_path / "none.png", alpha=0.8)
 
 
+def test_attempt_peaks_plot_marks_the_answers_given_at_an_attempts_peak(tmp_path) -> None:
+    """algorithm.query_peak_above asks about attempts whose C stayed below alpha: their
+    answers are drawn on the attempts they belong to; a question about an attempt the log
+    lacks draws nothing."""
+    log = [{"attempt": i, "stage": 1, "reverse": False, "outcome": "none", "max_prob": p}
+           for i, p in enumerate([0.2, 0.45, 0.1, 0.5])]
+    asked = [{"kind": "peak", "stage": 1, "attempt": 1, "answer": True, "prob": 0.45},
+             {"kind": "peak", "stage": 1, "attempt": 3, "answer": False, "prob": 0.5}]
+
+    def draw(name: str, queries: list[dict]) -> np.ndarray:
+        return iio.imread(plot_attempt_peaks({"a": log}, tmp_path / name, alpha=0.7,
+                                             queries={"a": queries}))
+
+    plain, marked = draw("plain.png", []), draw("marked.png", asked)
+    assert plain.shape == marked.shape and not np.array_equal(plain, marked)
+    elsewhere = [dict(asked[0], attempt=9)]
+    assert np.array_equal(plain, draw("elsewhere.png", elsewhere))
+
+
 def test_write_video_gif_and_mp4(tmp_path) -> None:
     frames = [np.full((8, 8, 3), 30 * i, np.uint8) for i in range(5)]
     gif = write_video(frames, tmp_path / "v.gif", scale=4)

@@ -405,7 +405,8 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
         result.files["feedback_png"] = str(png)
         if any(not r.get("reverse") for r in peaks):
             result.files["attempt_peaks_png"] = str(plot_attempt_peaks(
-                {"": peaks}, out / "attempt_peaks.png", alpha=cfg.alpha))
+                {"": peaks}, out / "attempt_peaks.png", alpha=cfg.alpha,
+                queries={"": records}))
         result.files["queries_csv"] = str(write_query_csv(records, out / "queries.csv"))
     (out / "eval.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
     result.files["eval_json"] = str(out / "eval.json")
@@ -517,13 +518,20 @@ _PEAK_MARKERS = {"failure": ("x", "asked: no"), "success": ("o", "asked: yes"),
                  "intervention": ("v", "reset by hand")}
 
 
+_ASKED_AT_PEAK = {True: ("*", "asked at its peak: yes"), False: ("+", "asked at its peak: no")}
+
+
 def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.PathLike,
-                       alpha: float, title: str = "Highest goal score per attempt") -> Path:
+                       alpha: float, title: str = "Highest goal score per attempt",
+                       queries: dict[str, list[dict[str, Any]]] | None = None) -> Path:
     """Highest C_goal reached in each forward attempt, per stage, one line per run.
 
     Shows what Fig. 5 cannot: whether the classifier stayed just below α (no feedback
     because the reward is too strict) or collapsed to 0 after "no" answers. Markers say
-    how each attempt ended; an intervention before any score is marked at 0.
+    how each attempt ended; an intervention before any score is marked at 0. With a run's
+    query log in ``queries`` (same labels), the attempts whose best frame was shown to
+    the person (``algorithm.query_peak_above``) are marked with the answer too: below α,
+    those answers are all the feedback such a loop gets.
     """
     import matplotlib
 
@@ -537,6 +545,7 @@ def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.Pat
     fig, axes = plt.subplots(len(stages), 1, figsize=(7, 2.4 * len(stages)), dpi=110,
                              squeeze=False)
     for ax, stage in zip(axes[:, 0], stages, strict=True):
+        named: set[str] = set()  # the peak answers' legend entries, once a panel
         for label, recs in runs.items():
             fwd = [r for r in recs if int(r["stage"]) == stage and not r.get("reverse")]
             y = np.array([float(r.get("max_prob", np.nan)) for r in fwd])
@@ -546,6 +555,15 @@ def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.Pat
                 ys = [y[i] if np.isfinite(y[i]) else 0.0 for i in idx]
                 ax.plot(idx, ys, marker, color=line.get_color(), ms=5, ls="none",
                         label=name if label == next(iter(runs)) else None)
+            at = {int(r["attempt"]): i for i, r in enumerate(fwd) if "attempt" in r}
+            asked = [q for q in (queries or {}).get(label, []) if q.get("kind") == "peak"
+                     and int(q.get("stage", -1)) == stage and not q.get("reverse")
+                     and int(q["attempt"]) in at]
+            for answer, (marker, name) in _ASKED_AT_PEAK.items():
+                idx = [at[int(q["attempt"])] for q in asked if bool(q["answer"]) == answer]
+                ax.plot(idx, [y[i] for i in idx], marker, color=line.get_color(), ms=8,
+                        ls="none", label=name if idx and name not in named else None)
+                named.update([name] if idx else [])
         ax.axhline(alpha, color="k", ls=":", lw=1, label=f"α = {alpha:g}")
         ax.set_ylim(-0.03, 1.03)
         ax.set_ylabel(f"highest C_{stage}")
