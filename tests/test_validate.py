@@ -33,6 +33,7 @@ def _cfg(tmp: Path, *overrides: str):
     (["classifier.train.approach_decay=0"], "approach_decay"),
     (["classifier.train.approach_scale=0"], "approach_scale"),
     (["classifier.train.hold_positives=-1"], "hold_positives"),
+    (["classifier.build.other_positives_as_negatives=soft"], "other_positives_as_negatives"),
     (["instructions.delay=-2"], "instructions.delay"),
     (["world_model.train.refit_steps=-5"], "refit_steps"),
     (["world_model.train.refit_horizon=0"], "refit_horizon"),

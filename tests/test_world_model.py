@@ -845,6 +845,37 @@ def test_image_shift_needs_images_and_an_encoder() -> None:
         c.fit(stages=[1])
 
 
+@pytest.mark.parametrize("mode", [True, "hard"])
+def test_hard_mode_keeps_the_next_stages_soft_positives_out_of_c_negatives(mode) -> None:
+    """classifier.build.other_positives_as_negatives=hard: stage 2's soft approach frames
+    lie where stage 1 is done (gripping the handle as the drawer comes out). Taken as C_1's
+    negatives (true, every other positive) they pull C_1 down on its own goal region; with
+    "hard" only the other stages' label-1 positives are C_1's negatives, and C_1 stays high
+    there (measured over seeds 0-4: 0.62-0.64 with true, 0.82-0.90 with "hard"). Stage 2's
+    instruction images (label 1) stay C_1's negatives either way."""
+    g = torch.Generator().manual_seed(0)
+    goal1 = torch.tensor([3.0, 0.0, 0.0, 0.0])
+    goal2 = torch.tensor([0.0, 3.0, 0.0, 0.0])
+    c = StageClassifiers(num_stages=2, latent_dim=4, hidden=[16], steps=400, seed=0,
+                         hard_negatives=4, other_positives_as_negatives=mode)
+    c.add_positives(1, goal1 + 0.3 * torch.randn(10, 4, generator=g))
+    c.add_positives(2, goal2 + 0.3 * torch.randn(10, 4, generator=g))
+    approach2 = goal1 + 0.3 * torch.randn(60, 4, generator=g)  # stage 1 done on them
+    c.add_positives(2, approach2, targets=torch.full((60,), 0.5))
+    c.set_background(torch.randn(500, 4, generator=g))
+    _, negatives = c.training_images(1)
+    assert len(negatives) == 500 + 10 + (60 if mode is True else 0)
+    c.fit(stages=[1])
+    with torch.no_grad():
+        on_goal = float(c.prob(goal1 + 0.3 * torch.randn(50, 4, generator=g), 1).median())
+        on_stage2 = float(c.prob(goal2 + 0.3 * torch.randn(50, 4, generator=g), 1).median())
+    assert on_stage2 < 0.2, on_stage2
+    if mode == "hard":
+        assert on_goal > 0.75, on_goal
+    else:
+        assert on_goal < 0.7, on_goal
+
+
 @pytest.mark.parametrize("kwargs, match", [({"hard_negatives": 0}, "hard_negatives"),
                                            ({"labelled_negative_share": 1.0},
                                             "labelled_negative_share"),
@@ -857,7 +888,9 @@ def test_image_shift_needs_images_and_an_encoder() -> None:
                                            ({"image_shift": True}, "image_shift"),
                                            ({"image_shift": 1.5}, "image_shift"),
                                            ({"positive_copies": 0}, "positive_copies"),
-                                           ({"positive_copies": 4}, "needs image_shift|unless")])
+                                           ({"positive_copies": 4}, "needs image_shift|unless"),
+                                           ({"other_positives_as_negatives": "soft"},
+                                            "other_positives_as_negatives")])
 def test_bad_negative_sampling_is_refused(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         StageClassifiers(num_stages=1, latent_dim=4, **kwargs)

@@ -59,6 +59,9 @@ class QuadraticHead(nn.Module):
         return (self.bias - (d * d).sum(-1)).unsqueeze(-1)
 
 
+OTHER_POSITIVES = (True, False, "hard")
+"""Which of the other stages' positives C_i takes as negatives (see StageClassifiers)."""
+
 REWARDS = ("soft", "success", "both")
 """What the planner's reward ``log_prob`` reads with success heads (see StageClassifiers)."""
 
@@ -76,7 +79,7 @@ class StageClassifiers(nn.Module):
     def __init__(self, num_stages: int, latent_dim: int, hidden: Sequence[int] = (64,),
                  lr: float = 1e-3, weight_decay: float = 1e-4, batch_size: int = 256,
                  steps: int = 500, noise_std: float = 0.0,
-                 other_positives_as_negatives: bool = True, head: str = "mlp",
+                 other_positives_as_negatives: bool | str = True, head: str = "mlp",
                  metric_rank: int | None = None, hard_negatives: int = 1,
                  labelled_negative_share: float = 0.0, success_heads: bool = False,
                  reward: str = "soft", unlabelled_prior: float | Sequence[float] = 0.0,
@@ -126,6 +129,13 @@ class StageClassifiers(nn.Module):
         self.num_stages, self.latent_dim = int(num_stages), int(latent_dim)
         self.lr, self.weight_decay, self.batch_size = lr, weight_decay, int(batch_size)
         self.default_steps, self.noise_std = int(steps), float(noise_std)
+        # the other stages' positives as C_i's negatives: all of them (True, the paper's
+        # instruction images), none (False), or "hard": only those labelled 1, since the
+        # soft approach frames of stage i+1 show stage i done (gripping the handle while
+        # the drawer comes out) and would teach C_i that its own goal is not done
+        if other_positives_as_negatives not in OTHER_POSITIVES:
+            raise ValueError(f"other_positives_as_negatives must be one of {OTHER_POSITIVES}, "
+                             f"got {other_positives_as_negatives!r}")
         self.other_positives_as_negatives = other_positives_as_negatives
         self.generator = torch.Generator().manual_seed(seed)
         # the heads' initial weights come from ``seed`` too, not from whatever the process
@@ -237,8 +247,8 @@ class StageClassifiers(nn.Module):
         shape = self._item_shape() or (self.latent_dim,)
         empty = torch.zeros((0, *shape), dtype=torch.uint8)
         negs = [t for t in (self.background, self.negatives[stage]) if t is not None]
-        if self.other_positives_as_negatives:
-            negs += [p for j, p in enumerate(self.positives) if j != stage and p is not None]
+        negs += [p[self._as_negative(j)] for j, p in enumerate(self.positives)
+                 if j != stage and p is not None]
         pos = self.positives[stage] if self.positives[stage] is not None else empty
         dtype = pos.dtype if len(pos) else (negs[0].dtype if negs else empty.dtype)
         neg = torch.cat([n.to(dtype) for n in negs]) if negs else empty.to(dtype)
@@ -311,10 +321,10 @@ class StageClassifiers(nn.Module):
             labelled = latents(self.negatives[stage])
             background = latents(self.background)
             neg = [*background, *labelled]
-            if self.other_positives_as_negatives:
-                for j, p in enumerate(self.positives):
-                    if j != stage:
-                        neg += latents(p, copies)
+            for j, p in enumerate(self.positives):
+                keep = self._as_negative(j).repeat(copies) if j != stage else None
+                if keep is not None and bool(keep.any()):
+                    neg += [z[keep] for z in latents(p, copies)]
             if not pos or not neg:
                 losses[int(stage)] = float("nan")
                 continue
@@ -362,6 +372,13 @@ class StageClassifiers(nn.Module):
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(seed)
                 heads[stage] = self._head(self.hidden).to(device)
+
+    def _as_negative(self, stage: int) -> torch.Tensor:
+        """Which of C_stage's positives the other classifiers take as negatives (bool)."""
+        targets = self._targets(stage)
+        if self.other_positives_as_negatives == "hard":
+            return targets >= 1.0
+        return torch.full_like(targets, bool(self.other_positives_as_negatives), dtype=torch.bool)
 
     def _targets(self, stage: int) -> torch.Tensor:
         if self.positive_targets[stage] is not None:

@@ -12,6 +12,10 @@ build:
   batch_size: 256              # half positives, half negatives (class-balanced)
   steps: 500                   # default steps per fit()
   noise_std: 0.0               # Gaussian latent noise as augmentation
+  # The other stages' positives as C_i's negatives: true (all: the paper's instruction
+  # images, plus any soft approach frames), false (none), or hard (only those labelled 1;
+  # stage i+1's approach frames show stage i done, gripping the handle while the drawer
+  # comes out). docs/diagnose.md.
   other_positives_as_negatives: true
   # Negatives per minibatch: draw this many times as many and keep the ones C scores
   # highest (online hard-negative mining; 1 = the paper's uniform draw). docs/diagnose.md.
