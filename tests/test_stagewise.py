@@ -174,6 +174,22 @@ def test_failure_triggers_explore_negative_retrain_and_reset(tmp_path) -> None:
     tr.close()
 
 
+def test_an_explore_yes_moves_on_from_where_the_robot_is(tmp_path) -> None:
+    """algorithm.advance_on_explore_yes: the attempt's "no", then EXPLORE's first query
+    "no" and its second "yes": EXPLORE ends on that confirmed goal frame, the classifiers
+    are retrained, and the robot goes on with stage 2 from there instead of resetting."""
+    tr, model, clf, oracle = machine(tmp_path, level=0.9, answers=[False, False, True],
+                                     advance_on_explore_yes=True)
+    assert tr.run_attempt() == "failure"
+    assert oracle.asked == [(1, "attempt", False)] + [(1, "explore", False)] * 2
+    assert clf.calls == [("neg", 1), ("neg", 1), ("pos", 1)] and clf.fits == 1
+    # MPC towards 1 (4 steps), 2 EXPLORE steps up to the "yes", and no reset with C_0
+    assert tr.online_frames().get("stage").tolist() == [1] * 6
+    assert tr.stage == 2 and tr.counters["stages_completed"] == 1
+    assert tr.counters["pass_clean"] == 0  # the pass had a "no": not a clean one
+    tr.close()
+
+
 def test_retraining_schedule_every_second_trigger(tmp_path) -> None:
     tr, model, clf, _ = machine(tmp_path, level=0.9, answers=[False] * 8,
                                 retrain={"every": 2, "model_steps": 1, "classifier_steps": 1})

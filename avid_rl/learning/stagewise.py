@@ -213,6 +213,11 @@ class AlgorithmConfig:
     explore_scale: float = 0.5  # random action magnitude in EXPLORE
     explore_hold_grip: bool = False  # one gripper command for the whole EXPLORE segment
     explore_negatives: bool = True  # EXPLORE frames answered "no" become negatives too
+    # An EXPLORE frame answered "yes" is a confirmed goal state the robot is in right now:
+    # end EXPLORE there and move on to the next stage, as after an attempt's "yes" (False =
+    # the paper: label it, then reset). A loop whose C_i rarely passes alpha on its own
+    # grasps otherwise never reaches stage i+1 to practise it (docs/diagnose.md)
+    advance_on_explore_yes: bool = False
     reset_after_failure: bool = True  # after a "no", reset with C_{stage-1} (paper §IV-B text)
     reverse: bool = True  # run the algorithm in reverse after the last stage
     reliable_passes: int = 2  # stop after this many consecutive clean forward passes
@@ -555,9 +560,11 @@ class StageWiseTrainer:
                     if not self.reverse:
                         c["pass_clean"] = 0
                     self._label_current(goal, positive=False)
-                    self._explore(goal, attempt_index)
+                    advance = self._explore(goal, attempt_index)
                     self._retrain()
-                    if cfg.reset_after_failure:
+                    if advance:
+                        self._advance()
+                    elif cfg.reset_after_failure:
                         self._mpc(reset_goal, self._reset_steps())
                 c["attempts"] = 0
             else:
@@ -671,8 +678,10 @@ class StageWiseTrainer:
         success = self._query(goal, attempt_index, prob, "peak", frame=(pixels, state))
         self._label(goal, pixels, success)
 
-    def _explore(self, goal: int, attempt_index: int) -> None:
-        """EXPLORE: random moves from the end state, querying the oracle several times."""
+    def _explore(self, goal: int, attempt_index: int) -> bool:
+        """EXPLORE: random moves from the end state, querying the oracle several times.
+
+        Returns whether it stopped on a "yes" to move on (``advance_on_explore_yes``)."""
         cfg = self.cfg
         query_after = set(query_schedule(cfg.explore_steps, cfg.explore_queries))
         actions = explore_actions(self.np_rng, cfg.explore_steps, self.action_dim,
@@ -683,8 +692,11 @@ class StageWiseTrainer:
                 prob = self._prob_current(goal)
                 if self._query(goal, attempt_index, prob, "explore"):
                     self._label_current(goal, positive=True)
+                    if cfg.advance_on_explore_yes:
+                        return True
                 elif self.cfg.explore_negatives:
                     self._label_current(goal, positive=False)
+        return False
 
     def _query(self, goal: int, attempt_index: int, prob: float, kind: str,
                frame: Observation | None = None) -> bool:

@@ -12,6 +12,8 @@ explore_steps: 10          # EXPLORE: random moves after a "no"
 explore_queries: 3         # ... and this many oracle queries spread over them
 explore_scale: 0.5         # random action magnitude
 explore_negatives: true    # EXPLORE frames answered "no" become negatives too
+advance_on_explore_yes: false  # an EXPLORE "yes" moves on to the next stage from there
+                           # (false = the paper: label it, then reset), docs/diagnose.md
 explore_hold_grip: false   # one random gripper command for the whole EXPLORE segment
                            # (false = a new one every step, the paper's "moves randomly")
 reset_after_failure: true  # after a "no", reset with C_{stage-1} (paper §IV-B text)
