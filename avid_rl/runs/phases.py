@@ -69,6 +69,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "classifier.build.positive_copies": ("classifier.build.image_shift", 0),
     "classifier.train.approach_scale": ("classifier.train.approach_scale", 1.0),
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
+    "algorithm.advance_on_explore_yes": ("algorithm.advance_on_explore_yes", False),
     "instructions.delay": ("instructions.delay", 0),
     "task.sim.handle_grasp": ("task.sim.handle_grasp", "contact"),
     "world_model.train.refit_steps": ("world_model.train.refit_steps", 0),
