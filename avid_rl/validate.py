@@ -91,6 +91,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check("instructions", lambda: _instructions(cfg))
     _check("planner", lambda: build_planner(cfg, model))
     _check("algorithm", lambda: algorithm_cfg(cfg))
+    _check("algorithm.stop_at", lambda: _one_per_stage(cfg, "algorithm.stop_at", "rule"))
     _check("algorithm.eval.planner", lambda: build_eval_planner(cfg, model))
     if OmegaConf.select(cfg, "oracle._target_", default="").endswith("KeyboardOracle"):
         check_terminal()
@@ -134,15 +135,21 @@ def _ensemble(cfg: DictConfig) -> None:
 
 def _instructions(cfg: DictConfig) -> None:
     delay = OmegaConf.select(cfg, "instructions.delay", default=0)
-    stages = OmegaConf.select(cfg, "task.num_stages", default=None)
     values = list(delay) if isinstance(delay, ListConfig) else [delay]
     if any(not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in values):
         raise ValueError(f"instructions.delay={delay!r}: must be a whole number of steps >= 0 "
                          "(0 = the first frame each stage is done), or a list of them, one "
                          "per stage")
-    if isinstance(delay, ListConfig) and stages is not None and len(values) != int(stages):
-        raise ValueError(f"instructions.delay={list(values)}: a list needs one value per stage "
-                         f"of task {OmegaConf.select(cfg, 'task.name')!r} ({stages}), got "
+    _one_per_stage(cfg, "instructions.delay", "value")
+
+
+def _one_per_stage(cfg: DictConfig, key: str, what: str) -> None:
+    """A list at ``key`` must hold one ``what`` per stage of the task."""
+    values = OmegaConf.select(cfg, key, default=None)
+    stages = OmegaConf.select(cfg, "task.num_stages", default=None)
+    if isinstance(values, ListConfig) and stages is not None and len(values) != int(stages):
+        raise ValueError(f"{key}={list(values)}: a list needs one {what} per stage of task "
+                         f"{OmegaConf.select(cfg, 'task.name')!r} ({stages}), got "
                          f"{len(values)}")
 
 

@@ -131,6 +131,19 @@ def test_twice_stops_on_two_frames_in_a_row_above_alpha_not_on_a_spike(
     assert AlgorithmConfig(stop_at="twice").stop_at == "twice"
 
 
+def test_stop_at_takes_one_rule_per_stage() -> None:
+    """algorithm.stop_at=[first, twice, ...]: each stage stops by its own rule (a grasp is
+    a moment, a drawer passes alpha while it is still coming out); the initial state, the
+    reverse pass's last goal, stops at the first frame above alpha."""
+    cfg = AlgorithmConfig(stop_at=["first", "twice", "peak"])
+    assert [cfg.stop_rule(g) for g in range(4)] == ["first", "first", "twice", "peak"]
+    assert AlgorithmConfig().stop_rule(2) == "first"
+    with pytest.raises(ValueError, match="no rule for stage 4"):
+        cfg.stop_rule(4)
+    with pytest.raises(ValueError, match="stop_at"):
+        AlgorithmConfig(stop_at=[])
+
+
 def test_stand_ins_satisfy_protocols() -> None:
     world, model, clf, planner = make_toy()
     assert isinstance(world, Env) and isinstance(model, Model)

@@ -46,6 +46,8 @@ def _cfg(tmp: Path, *overrides: str):
     (["instructions.delay=1.5"], "instructions.delay"),
     (["instructions.delay=[1,2]"], "one value per stage"),
     (["instructions.delay=[1,-2,0]"], "instructions.delay"),
+    (["algorithm.stop_at=[first,twice]"], "one rule per stage"),
+    (["algorithm.stop_at=[first,twice,top]"], "stop_at must be one of"),
     (["planner.action_high=[1,1]"], "action_high must be a number or 4 numbers"),
     (["data.robot_random.episodes=0"], "data.robot_random.episodes"),
     (["env.image_size=0"], "env.image_size"),

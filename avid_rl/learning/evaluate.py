@@ -300,7 +300,7 @@ def _policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int
         policy.reset()
         _, completed = mpc_segment(n, lambda: scored(goal),
                                    lambda: step(goal), cfg.alpha, cfg.stop_on_threshold,
-                                   track_highest=False, stop_at=cfg.stop_at)
+                                   track_highest=False, stop_at=cfg.stop_rule(goal))
         return completed
 
     tries: list[int] = []

@@ -206,8 +206,9 @@ class AlgorithmConfig:
     stop_on_threshold: bool = True  # end an attempt as soon as C_goal > alpha
     # where it ends then: "first" frame above alpha; "peak": keep going while C_goal
     # rises and stop on the first frame where it falls (the frame after the peak);
-    # "twice": on the second frame in a row above alpha
-    stop_at: str = "first"
+    # "twice": on the second frame in a row above alpha; or a list, one rule per stage
+    # 1..S (the initial state, the reverse pass's last goal, stops at "first")
+    stop_at: str | tuple[str, ...] = "first"
     explore_steps: int = 10
     explore_queries: int = 3
     explore_scale: float = 0.5  # random action magnitude in EXPLORE
@@ -248,8 +249,12 @@ class AlgorithmConfig:
             self.eval = EvalConfig(**self.eval)
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
-        if self.stop_at not in STOP_AT:
-            raise ValueError(f"algorithm.stop_at must be one of {STOP_AT}, got {self.stop_at!r}")
+        if not isinstance(self.stop_at, str):
+            self.stop_at = tuple(self.stop_at)
+        rules = [self.stop_at] if isinstance(self.stop_at, str) else list(self.stop_at)
+        if not rules or any(r not in STOP_AT for r in rules):
+            raise ValueError(f"algorithm.stop_at must be one of {STOP_AT}, or a list of them "
+                             f"(one per stage), got {self.stop_at!r}")
         for name in ("K", "attempt_steps", "reliable_passes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -269,6 +274,18 @@ class AlgorithmConfig:
         if self.retrain.pool_source not in ("all", "pretraining"):
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
+
+
+    def stop_rule(self, goal: int) -> str:
+        """Where an attempt towards ``goal`` stops (``stop_at``'s rule for that stage)."""
+        if isinstance(self.stop_at, str):
+            return self.stop_at
+        if goal == 0:
+            return "first"
+        if not 1 <= goal <= len(self.stop_at):
+            raise ValueError(f"algorithm.stop_at={list(self.stop_at)} has no rule for stage "
+                             f"{goal}: it needs one per stage")
+        return self.stop_at[goal - 1]
 
 
 def algorithm_config(**kwargs: Any) -> AlgorithmConfig:
@@ -655,7 +672,7 @@ class StageWiseTrainer:
             return True
 
         highest, _ = mpc_segment(steps, prob, act, self.cfg.alpha,
-                                 self.cfg.stop_on_threshold, stop_at=self.cfg.stop_at)
+                                 self.cfg.stop_on_threshold, stop_at=self.cfg.stop_rule(goal))
         return highest
 
     def _note_peak(self, prob: float) -> None:

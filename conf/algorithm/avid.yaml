@@ -7,7 +7,8 @@ reset_steps: null          # MPC steps per reset (null = attempt_steps)
 stop_on_threshold: true    # end an attempt as soon as C_stage > alpha
 stop_at: first             # ... on that frame, or `peak`: on the first later frame where C
                            # falls (measured: docs/diagnose.md, "Where the evaluation stops"),
-                           # or `twice`: on the second frame in a row above alpha
+                           # or `twice`: on the second frame in a row above alpha; or a
+                           # list, one rule per stage ([first,twice,first,first,first])
 explore_steps: 10          # EXPLORE: random moves after a "no"
 explore_queries: 3         # ... and this many oracle queries spread over them
 explore_scale: 0.5         # random action magnitude
