@@ -44,7 +44,8 @@ SIZE = 16
 TARGETS = ((0.3, 0.3), (0.7, 0.7))
 RESULT_KEYS = {"protocol", "method", "task", "preset", "seed", "status", "error",
                "num_stages", "trials", "successes", "success_rate", "wilson_95", "images",
-               "key_presses", "manual_interventions", "wall_time_s", "assumptions", "reached"}
+               "key_presses", "manual_interventions", "wall_time_s", "assumptions", "reached",
+               "threads"}
 
 
 class ToyStageEnv(EnvBase):

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from avid_rl.data.storage import check_writable
 from avid_rl.files import atomic_write_text
 from avid_rl.learning.evaluate import (
@@ -80,6 +82,10 @@ def build_results(*, method: str, task: str, preset: str, seed: int, num_stages:
         "images": budget.as_dict(), "key_presses": {k: int(v) for k, v in kp.items()},
         "manual_interventions": int(manual_interventions), "wall_time_s": float(wall_time_s),
         "assumptions": check_assumptions(assumptions, method),
+        # torch's intra-op threads (config ``threads``; null picks them from the load at
+        # start-up): another count changes float sums, and an online loop that retrains
+        # follows another path after its first retraining (docs/diagnose.md)
+        "threads": torch.get_num_threads(),
     }
     if extra:
         out["extra"] = dict(extra)
