@@ -275,7 +275,6 @@ class AlgorithmConfig:
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
 
-
     def stop_rule(self, goal: int) -> str:
         """Where an attempt towards ``goal`` stops (``stop_at``'s rule for that stage)."""
         if isinstance(self.stop_at, str):
