@@ -561,9 +561,11 @@ def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.Pat
                      and int(q["attempt"]) in at]
             for answer, (marker, name) in _ASKED_AT_PEAK.items():
                 idx = [at[int(q["attempt"])] for q in asked if bool(q["answer"]) == answer]
+                if not idx:
+                    continue
                 ax.plot(idx, [y[i] for i in idx], marker, color=line.get_color(), ms=8,
-                        ls="none", label=name if idx and name not in named else None)
-                named.update([name] if idx else [])
+                        ls="none", label=None if name in named else name)
+                named.add(name)
         ax.axhline(alpha, color="k", ls=":", lw=1, label=f"α = {alpha:g}")
         ax.set_ylim(-0.03, 1.03)
         ax.set_ylabel(f"highest C_{stage}")

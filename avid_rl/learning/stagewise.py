@@ -251,7 +251,7 @@ class AlgorithmConfig:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if not isinstance(self.stop_at, str):
             self.stop_at = tuple(self.stop_at)
-        rules = [self.stop_at] if isinstance(self.stop_at, str) else list(self.stop_at)
+        rules = (self.stop_at,) if isinstance(self.stop_at, str) else self.stop_at
         if not rules or any(r not in STOP_AT for r in rules):
             raise ValueError(f"algorithm.stop_at must be one of {STOP_AT}, or a list of them "
                              f"(one per stage), got {self.stop_at!r}")

@@ -322,9 +322,11 @@ class StageClassifiers(nn.Module):
             background = latents(self.background)
             neg = [*background, *labelled]
             for j, p in enumerate(self.positives):
-                keep = self._as_negative(j).repeat(copies) if j != stage else None
-                if keep is not None and bool(keep.any()):
-                    neg += [z[keep] for z in latents(p, copies)]
+                if j == stage:
+                    continue
+                keep = self._as_negative(j).repeat(copies)
+                if bool(keep.any()):
+                    neg += [z if bool(keep.all()) else z[keep] for z in latents(p, copies)]
             if not pos or not neg:
                 losses[int(stage)] = float("nan")
                 continue
