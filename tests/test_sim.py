@@ -69,6 +69,17 @@ def test_scripted_demo_completes_all_stages(task, embodiment):
     assert actions.dtype == np.float32 and np.all(np.abs(actions) <= 1)
 
 
+def test_gripper_lifted_needs_the_drawer_still_open():
+    """Stage 3 of cup retrieval is the arm up and out of the way of an open drawer: an arm
+    up over a drawer it pushed shut has not done it."""
+    env = make_composer_env("cup_retrieval", "robot", setting="drawer_open", random_state=0)
+    env.reset()
+    assert env.task.stage_predicates(env.physics)[1:3].tolist() == [True, True]
+    env.task.cabinet.set_drawer_open(env.physics, 0.05)
+    env.physics.forward()
+    assert env.task.stage_predicates(env.physics)[1:3].tolist() == [False, False]
+
+
 def test_set_offset_moves_one_waypoint_and_refuses_what_is_not_in_the_plan():
     """A probe's grasp beside the handle: the fingers close where the offset says."""
     env = env_for("cup_retrieval", "robot")

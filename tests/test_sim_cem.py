@@ -92,7 +92,8 @@ def test_rollout_prediction_matches_real_env(cfg) -> None:
 
 
 @pytest.mark.parametrize("task,setting", [("coffee", "cup_in_gripper"),
-                                          ("cup_retrieval", "default")])
+                                          ("cup_retrieval", "default"),
+                                          ("cup_retrieval", "drawer_open")])
 def test_quantities_and_predicates_mirror_the_task(cfg, task: str, setting: str) -> None:
     env = robot(cfg, setting, task=task).env
     q = sim_quantities(env)

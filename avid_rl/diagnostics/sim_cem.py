@@ -157,9 +157,9 @@ class _SceneReader:
         return out
 
 
-# Predicates (0-based) that a task's own initial states satisfy, so "back at the start of
-# stage 1" ignores them: cup_retrieval's reset pose is already above the cabinet top and
-# away from the handle, i.e. "gripper_lifted" holds at most resets.
+# Predicates (0-based) that a task's own initial states may satisfy, so "back at the start
+# of stage 1" ignores them: cup_retrieval's reset pose is above the cabinet top and away
+# from the handle, so "gripper_lifted" holds at the resets of its drawer-open settings.
 RESET_IGNORES = {"coffee": (), "cup_retrieval": (2,), "reach": ()}
 
 
@@ -222,7 +222,7 @@ def quantity_predicates(task_name: str, q: dict[str, np.ndarray], *,
         handle, top = q["handle_pos"], q["cabinet_top"]
         grasped = q["handle_held"] > 0
         opened = q["drawer_pos"] >= drawer_open_distance
-        lifted = (~grasped & (q["grip"] < 0.5)
+        lifted = (opened & ~grasped & (q["grip"] < 0.5)
                   & (ee[..., 2] >= top[..., 2] + CupRetrievalTask.LIFT_CLEARANCE)
                   & (np.linalg.norm(ee[..., :2] - handle[..., :2], axis=-1) > 0.05))
         picked = held & (cup[..., 2] >= q["drawer_floor"] + lift_height)
@@ -369,8 +369,8 @@ def predicate_prob(env: AvidEnv, stage: int) -> float:
     """1.0 if stage ``stage``'s predicate holds on the live physics now, else 0.0.
 
     Stage 0 means "no stage predicate holds" (but for ``RESET_IGNORES``: cup_retrieval's
-    reset pose already satisfies "gripper_lifted"). The privileged stand-in for the learned
-    stage classifier that the ladder's stage machine thresholds.
+    reset pose over an open drawer satisfies "gripper_lifted"). The privileged stand-in for
+    the learned stage classifier that the ladder's stage machine thresholds.
     """
     task = env.composer_env.task
     if not 0 <= stage <= task.num_stages:

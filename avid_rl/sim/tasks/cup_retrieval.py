@@ -98,7 +98,9 @@ class CupRetrievalTask(AvidTask):
         holding_handle = self.embodiment.holding_handle(physics, self.handle_between)
         grasped = holding_handle
         opened = self.cabinet.drawer_open(physics) >= self.drawer_open_distance
-        lifted = (not holding_handle and self.embodiment.grip(physics) < 0.5
+        # "moving the arm up and out of the way" (the paper's §V) of a drawer still open:
+        # an arm that pushes the drawer shut on its way up has failed the stage
+        lifted = (opened and not holding_handle and self.embodiment.grip(physics) < 0.5
                   and ee[2] >= top[2] + self.LIFT_CLEARANCE
                   and np.linalg.norm(ee[:2] - handle[:2]) > 0.05)
         floor = self.cabinet.inside_pos(physics)[2]
