@@ -203,6 +203,29 @@ def test_an_explore_yes_moves_on_from_where_the_robot_is(tmp_path) -> None:
     tr.close()
 
 
+def test_ask_above_asks_below_alpha_in_the_loop_and_keeps_alpha_for_the_resets(tmp_path) -> None:
+    """algorithm.ask_above: with C = 0.5 everywhere and alpha 0.8, the paper's loop never
+    asks; with ask_above 0.4 the attempt stops on its first frame and asks, a "yes" moves on
+    to stage 2, and after a "no" there the reset towards C_1 still runs to alpha (all its
+    steps, as 0.5 never passes 0.8)."""
+    paper, *_ = machine(tmp_path / "paper", level=0.5, answers=[], stop_on_threshold=True)
+    assert paper.run_attempt() == "none" and paper.oracle.num_queries == 0
+    paper.close()
+    tr, _, clf, oracle = machine(tmp_path, level=0.5, answers=[True] + [False] * 4,
+                                 stop_on_threshold=True, ask_above=0.4)
+    assert tr.run_attempt() == "success" and tr.stage == 2
+    assert tr.run_attempt() == "failure" and tr.stage == 2
+    assert oracle.asked == [(1, "attempt", False), (2, "attempt", False)] + [
+        (2, "explore", False)] * 3
+    # no MPC step before either stop, EXPLORE around 2 (3 steps), the reset with C_1 (4)
+    assert tr.online_frames().get("stage").tolist() == [2] * 3 + [1] * 4
+    tr.close()
+    with pytest.raises(ValueError, match="ask_above"):
+        small_cfg(ask_above=0.9)  # alpha 0.8
+    with pytest.raises(ValueError, match="query_peak_above"):
+        small_cfg(ask_above=0.4, query_peak_above=0.5)
+
+
 def test_retraining_schedule_every_second_trigger(tmp_path) -> None:
     tr, model, clf, _ = machine(tmp_path, level=0.9, answers=[False] * 8,
                                 retrain={"every": 2, "model_steps": 1, "classifier_steps": 1})

@@ -200,6 +200,11 @@ class AlgorithmConfig:
     """Hyperparameters of Algorithm 1 (paper: alpha=0.8, K=3)."""
 
     alpha: float = 0.8
+    # A forward attempt in the loop stops and asks the person once C_goal passes this
+    # (None = alpha, the paper). Lower, the loop asks on the grasps its C_i still doubts
+    # and, on a "yes", goes on to practise the next stage from there; the resets (C_0 or
+    # C_{i-1} above alpha) and the evaluation keep alpha (docs/diagnose.md)
+    ask_above: float | None = None
     K: int = 3
     attempt_steps: int = 30  # MPC steps per attempt (forward)
     reset_steps: int | None = None  # MPC steps per reset; None = attempt_steps
@@ -268,12 +273,23 @@ class AlgorithmConfig:
         if self.hindsight_positives < 0 or not 0.0 < self.hindsight_decay <= 1.0:
             raise ValueError(f"need hindsight_positives >= 0 and hindsight_decay in (0, 1], "
                              f"got {self.hindsight_positives}, {self.hindsight_decay}")
-        if self.query_peak_above is not None and not 0.0 <= self.query_peak_above < self.alpha:
-            raise ValueError(f"query_peak_above must be in [0, alpha={self.alpha}) or null, got "
-                             f"{self.query_peak_above}: above alpha the attempt asks anyway")
+        if self.ask_above is not None and not 0.0 < self.ask_above <= self.alpha:
+            raise ValueError(f"ask_above must be in (0, alpha={self.alpha}] or null, got "
+                             f"{self.ask_above}: above alpha the evaluation would stop before "
+                             f"the loop ever asks")
+        if self.query_peak_above is not None and not (
+                0.0 <= self.query_peak_above < self.ask_threshold):
+            raise ValueError(f"query_peak_above must be in [0, {self.ask_threshold}) (alpha, or "
+                             f"ask_above when set) or null, got {self.query_peak_above}: "
+                             f"above it the attempt asks anyway")
         if self.retrain.pool_source not in ("all", "pretraining"):
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
+
+    @property
+    def ask_threshold(self) -> float:
+        """Where a forward attempt of the loop stops and asks: ``ask_above``, else alpha."""
+        return self.alpha if self.ask_above is None else self.ask_above
 
     def stop_rule(self, goal: int) -> str:
         """Where an attempt towards ``goal`` stops (``stop_at``'s rule for that stage)."""
@@ -560,12 +576,13 @@ class StageWiseTrainer:
         prob = highest = float("nan")
         self._peak = None
         try:
-            highest = self._mpc(goal, cfg.attempt_steps, track_peak=True)
+            highest = self._mpc(goal, cfg.attempt_steps, track_peak=True,
+                                alpha=cfg.ask_threshold)
             c["attempts"] += 1
             prob = self._prob_current(goal)
             self._note_peak(prob)
             highest = max(highest, prob)
-            if prob > cfg.alpha:
+            if prob > cfg.ask_threshold:
                 success = self._query(goal, attempt_index, prob, "attempt")
                 if success:
                     outcome = "success"
@@ -651,11 +668,13 @@ class StageWiseTrainer:
             return float(torch.as_tensor(reward).reshape(-1)[0].exp())
         return classifier_prob(self.classifiers, self._latent_current(), stage)
 
-    def _mpc(self, goal: int, steps: int, track_peak: bool = False) -> float:
+    def _mpc(self, goal: int, steps: int, track_peak: bool = False,
+             alpha: float | None = None) -> float:
         """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded.
 
-        Returns the highest C_goal seen on the frames it planned from (a diagnostic);
-        ``track_peak`` keeps that frame too (``query_peak_above``)."""
+        Stops where C_goal passes ``alpha`` (None: ``cfg.alpha``). Returns the highest
+        C_goal seen on the frames it planned from (a diagnostic); ``track_peak`` keeps that
+        frame too (``query_peak_above``)."""
         self.planner.reset()
 
         def prob() -> float:
@@ -670,7 +689,8 @@ class StageWiseTrainer:
             self._env_step(action, goal)  # an unrecoverable state raises _Intervention
             return True
 
-        highest, _ = mpc_segment(steps, prob, act, self.cfg.alpha,
+        highest, _ = mpc_segment(steps, prob, act,
+                                 self.cfg.alpha if alpha is None else alpha,
                                  self.cfg.stop_on_threshold, stop_at=self.cfg.stop_rule(goal))
         return highest
 

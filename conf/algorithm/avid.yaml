@@ -1,6 +1,8 @@
 # Algorithm 1 (stage-wise latent MPC with learned resets and feedback), paper values.
 _target_: avid_rl.learning.stagewise.algorithm_config
 alpha: 0.8                 # classifier threshold: query the oracle when C_stage > alpha
+ask_above: null            # a forward attempt in the loop stops and asks once C_stage > this
+                           # (null = alpha, the paper); resets and evaluation keep alpha
 K: 3                       # consecutive threshold misses before retraining and starting over
 attempt_steps: 30          # MPC steps per forward attempt
 reset_steps: null          # MPC steps per reset (null = attempt_steps)
