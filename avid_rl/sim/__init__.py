@@ -15,8 +15,9 @@ os.environ.setdefault("LP_NUM_THREADS", "0")
 # Bump whenever what the lab renders or simulates changes (camera, arm, props, physics):
 # every cached phase's key includes it, so data recorded in an older lab is never reused.
 # 1: the first lab; 2: per-task camera framing, human arm from the robot's side;
-# 3: magenta visual sleeves on the fingers (the latent could not see the grip).
-SIM_VERSION = 3
+# 3: magenta visual sleeves on the fingers (the latent could not see the grip);
+# 4: cup retrieval's stage 3 needs the drawer still open (stored stage labels change).
+SIM_VERSION = 4
 
 import avid_rl  # noqa: E402,F401  (sets MUJOCO_GL and the torch-before-dm_control order)
 from avid_rl.sim.tasks import (  # noqa: E402
