@@ -654,3 +654,34 @@ def test_query_peak_asks_about_the_attempts_best_frame_when_alpha_was_never_pass
         tr.close()
     with pytest.raises(ValueError, match="query_peak_above"):
         small_cfg(query_peak_above=0.9)  # alpha 0.8: above it the attempt asks anyway
+
+
+@pytest.mark.parametrize("still_there", [True, False])
+def test_advance_on_peak_yes_asks_about_the_current_frame_and_moves_on_by_its_answer(
+        tmp_path, still_there: bool) -> None:
+    """algorithm.advance_on_peak_yes: after a "yes" at the peak the person is asked about
+    the robot's current frame too; a "yes" there is a success (that frame a goal image,
+    stage 2, no reset), a "no" labels that frame a negative and the reset runs."""
+    world = make_toy()[0]
+    clf = ScriptedScores(world.num_stages, [0.2, 0.6, 0.3, 0.1, 0.2])  # the peak: frame 2
+    oracle = AnswerList([True, still_there])
+    tr = StageWiseTrainer(world, PointModel(), clf, ForwardPlanner(world.action_dim), oracle,
+                          small_cfg(query_peak_above=0.4, advance_on_peak_yes=True, K=9),
+                          tmp_path / "run")
+    outcome = tr.run_attempt()
+    assert [q[:2] for q in oracle.asked] == [(1, "peak"), (1, "current")]
+    last = clf.seen[4]  # the attempt's last frame: where the robot is when asked again
+    assert last != pytest.approx(clf.seen[1], abs=1e-6)
+    assert clf.labelled == [("pos", 1, pytest.approx(clf.seen[1], abs=1e-6)),
+                            ("pos" if still_there else "neg", 1, pytest.approx(last, abs=1e-6))]
+    stages = tr.online_frames().get("stage").tolist()
+    if still_there:
+        assert outcome == "success" and tr.stage == 2 and stages == [1] * 4
+        assert len(tr.goal_images[1]) == 2
+    else:
+        assert outcome == "none" and tr.stage == 1 and stages == [1] * 4 + [0] * 4
+        assert len(tr.negative_images[1]) == 1
+    assert attempt_log(tr)[0]["outcome"] == outcome
+    tr.close()
+    with pytest.raises(ValueError, match="advance_on_peak_yes"):
+        small_cfg(advance_on_peak_yes=True)  # no peak question to follow up

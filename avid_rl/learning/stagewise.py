@@ -16,7 +16,9 @@ schedule) and, as the text says, switches to the reset behaviour; either way ``a
 goes back to 0 (line 16 as written). Below the threshold the planner resets with C_{goal∓1}.
 After K consecutive misses the model and classifiers are retrained and attempts restart.
 With ``query_peak_above`` an attempt that never passed α also asks about its highest-C_goal
-frame (an option, off by default: the paper asks only above α).
+frame (an option, off by default: the paper asks only above α); with
+``advance_on_peak_yes`` a "yes" there asks about the current frame too, and a second "yes"
+moves on as a success does.
 The trainer checkpoints after every attempt; a killed run resumes from there exactly.
 """
 
@@ -239,6 +241,12 @@ class AlgorithmConfig:
     # near the goal otherwise never asks, so it never gets the robot's own goal images
     # (None = never: the paper; docs/diagnose.md, "Asking at the attempt's peak")
     query_peak_above: float | None = None
+    # After a "yes" to the peak frame, ask about the robot's current frame too: a "yes"
+    # there is a success like one above alpha (a goal image, the next stage), a "no" a
+    # negative before the reset. The peak's "yes" alone only labels a replayed frame, so a
+    # loop whose C_i stays under alpha in training never reaches stage i+1 to practise it
+    # (False = only the label; needs query_peak_above; docs/diagnose.md)
+    advance_on_peak_yes: bool = False
     seed: int = 0
     progress: bool = True
     retrain: RetrainConfig = field(default_factory=RetrainConfig)
@@ -282,6 +290,9 @@ class AlgorithmConfig:
             raise ValueError(f"query_peak_above must be in [0, {self.ask_threshold}) (alpha, or "
                              f"ask_above when set) or null, got {self.query_peak_above}: "
                              f"above it the attempt asks anyway")
+        if self.advance_on_peak_yes and self.query_peak_above is None:
+            raise ValueError("advance_on_peak_yes needs query_peak_above: without a question "
+                             "about the attempt's peak there is no \"yes\" to follow up")
         if self.retrain.pool_source not in ("all", "pretraining"):
             raise ValueError(f"retrain.pool_source must be 'all' or 'pretraining', got "
                              f"{self.retrain.pool_source!r}")
@@ -602,8 +613,12 @@ class StageWiseTrainer:
                 c["attempts"] = 0
             else:
                 outcome = "none"
-                self._query_peak(goal, attempt_index)
-                self._mpc(reset_goal, self._reset_steps())
+                if self._query_peak(goal, attempt_index) and cfg.advance_on_peak_yes \
+                        and self._confirm_current(goal, attempt_index):
+                    outcome = "success"
+                    c["attempts"] = 0
+                else:
+                    self._mpc(reset_goal, self._reset_steps())
         except _Intervention:
             outcome = "intervention"
             self._after_intervention()
@@ -702,17 +717,29 @@ class StageWiseTrainer:
             pixels, state = self._current
             self._peak = (prob, pixels.clone(), dict(state))
 
-    def _query_peak(self, goal: int, attempt_index: int) -> None:
+    def _query_peak(self, goal: int, attempt_index: int) -> bool:
         """Show the person the attempt's highest-C_goal frame (``query_peak_above``) and
-        label it by the answer; the robot is elsewhere by now, so it does not advance."""
+        label it by the answer; the robot is elsewhere by now, so it does not advance.
+        Returns whether the person was asked and said "yes"."""
         if self.cfg.query_peak_above is None or self._peak is None:
-            return
+            return False
         prob, pixels, state = self._peak
         self._peak = None
         if prob <= self.cfg.query_peak_above:
-            return
+            return False
         success = self._query(goal, attempt_index, prob, "peak", frame=(pixels, state))
         self._label(goal, pixels, success)
+        return success
+
+    def _confirm_current(self, goal: int, attempt_index: int) -> bool:
+        """After a "yes" at the peak (``advance_on_peak_yes``): is the robot still there?
+        The current frame becomes a goal image (and its approach hindsight positives) or a
+        negative by the answer; True means move on, as after a success above alpha."""
+        success = self._query(goal, attempt_index, self._prob_current(goal), "current")
+        self._label_current(goal, positive=success)
+        if success:
+            self._hindsight_positives(goal)
+        return success
 
     def _explore(self, goal: int, attempt_index: int) -> bool:
         """EXPLORE: random moves from the end state, querying the oracle several times.

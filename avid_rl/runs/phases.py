@@ -71,6 +71,7 @@ OPTIONS_OFF: dict[str, tuple[str, Any]] = {
     "algorithm.explore_hold_grip": ("algorithm.explore_hold_grip", False),
     "algorithm.advance_on_explore_yes": ("algorithm.advance_on_explore_yes", False),
     "algorithm.ask_above": ("algorithm.ask_above", None),
+    "algorithm.advance_on_peak_yes": ("algorithm.advance_on_peak_yes", False),
     "instructions.delay": ("instructions.delay", 0),
     "task.sim.handle_grasp": ("task.sim.handle_grasp", "contact"),
     "world_model.train.refit_steps": ("world_model.train.refit_steps", 0),

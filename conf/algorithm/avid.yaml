@@ -25,6 +25,8 @@ hindsight_positives: 0     # after a "yes", the robot's k-th frame before it bec
 hindsight_decay: 0.7       # positive decay**k for that stage (0 = the paper), diagnose.md
 query_peak_above: null     # after an attempt that never passed alpha, ask about its highest-C
                            # frame when C > this (a replayed image; null = never, the paper)
+advance_on_peak_yes: false # after a "yes" at the peak, ask about the current frame too:
+                           # a "yes" there moves on to the next stage (needs query_peak_above)
 reliable_passes: 2         # stop after this many consecutive clean forward passes
 seed: ${seed}
 progress: true
