@@ -4,7 +4,8 @@ Loads the checkpoint of a main-job run (the world model and classifiers after Al
 encodes every online frame the loop recorded, and splits them by whether the stage's
 predicate held (the recorded state only sorts the frames: a diagnostic, never AVID's
 reward). Reports C_goal (the head alpha is tested against) and the reward's head on both
-groups, and where the goal frames rank against the classifiers' last negatives pool. With
+groups, how many of the loop's forward attempts at the stage held its predicate on any
+frame, and where the goal frames rank against the classifiers' last negatives pool. With
 ``--plot`` it also draws, per run, the highest C_goal of every forward attempt at that
 stage with the oracle's answers marked (what each "yes" / "no" did to the classifier).
 Encoding takes about 20 s per run on the cached phases. It needs finished runs, so it is
@@ -35,20 +36,44 @@ def quantiles(x: torch.Tensor) -> str:
     return f"median {q[1]:.2f} [{q[0]:.2f}, {q[2]:.2f}]"
 
 
-def online_frames(run: Path, stage: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pixels uint8 [N, H, W, 3], bool [N]: the stage's predicate held) of the loop."""
+def online_frames(run: Path, stage: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(pixels uint8 [N, H, W, 3], bool [N]: the stage's predicate held, int [N]: the goal
+    each frame's action was planned towards) of the loop."""
     from avid_rl.data.storage import load_frames
     from avid_rl.learning.stagewise import DATA_DIR
 
     chunks = sorted((run / "train" / DATA_DIR).glob("chunk_*"))
     if not chunks:
         raise FileNotFoundError(f"no online frames under {str(run / 'train' / DATA_DIR)!r}")
-    pixels, held = [], []
+    pixels, held, goal = [], [], []
     for chunk in chunks:
         frames, _ = load_frames(chunk)
         pixels.append(frames["pixels"].clone())
         held.append(frames["state", "predicates"][:, stage - 1].clone().bool())
-    return torch.cat(pixels), torch.cat(held)
+        goal.append(frames["stage"].reshape(-1).clone())
+    return torch.cat(pixels), torch.cat(held), torch.cat(goal)
+
+
+def attempts_reaching(run: Path, stage: int, held: torch.Tensor, goal: torch.Tensor
+                      ) -> tuple[int, int]:
+    """(forward attempts at ``stage`` on whose frames its predicate held, all of them).
+
+    An attempt's frames run from the attempt log's image count before it to its own (its
+    reset included); of those, the frames planned towards ``stage`` and the one they led to.
+    """
+    rows = [json.loads(x) for x in (run / "train" / "attempts.jsonl").read_text().splitlines()
+            if x.strip()]
+    start, reached, total = 0, 0, 0
+    for r in rows:
+        stop = min(int(r["images"]), len(held))
+        if r["stage"] == stage and not r["reverse"]:
+            total += 1
+            mine = torch.nonzero(goal[start:stop] == stage).flatten()
+            if len(mine):
+                last = min(start + int(mine[-1]) + 2, stop)
+                reached += bool(held[start + int(mine[0]):last].any())
+        start = stop
+    return reached, total
 
 
 def plot_attempt_peaks(runs: list[Path], stage: int, alpha: float, out: Path) -> None:
@@ -107,7 +132,7 @@ def main() -> None:
     for run in args.runs:
         model = LatentModel(world_model, to_plain(cfg.world_model.train), run / "train")
         load_trained(run / "train", model, classifiers)
-        pixels, held = online_frames(run, args.stage)
+        pixels, held, goal = online_frames(run, args.stage)
         with torch.no_grad():
             z = torch.cat([model.encode(p) for p in pixels.split(256)])
             c = classifiers.prob(z, args.stage)
@@ -115,6 +140,9 @@ def main() -> None:
             pool = torch.cat([model.encode(p) for p in classifiers.background.split(256)])
             top = torch.quantile(classifiers.prob(pool, args.stage), 0.75)
         print(f"{run}: {len(held)} online frames, stage {args.stage} held in {int(held.sum())}")
+        reached, total = attempts_reaching(run, args.stage, held, goal)
+        print(f"  forward attempts at stage {args.stage}: {total}, its predicate held on the "
+              f"frames of {reached}")
         for name, mask in (("held", held), ("not held", ~held)):
             print(f"  {name:>8}: C_{args.stage} {quantiles(c[mask])}, above alpha "
                   f"{(c[mask] > alpha).float().mean():.1%}; reward's C {quantiles(reward[mask])}")
