@@ -61,10 +61,11 @@ def attempts_reaching(run: Path, stage: int, held: torch.Tensor, goal: torch.Ten
     An attempt's frames run from the attempt log's image count before it to its own (its
     reset included); of those, the frames planned towards ``stage`` and the one they led to.
     """
-    rows = [json.loads(x) for x in (run / "train" / "attempts.jsonl").read_text().splitlines()
-            if x.strip()]
+    from avid_rl.learning.evaluate import read_attempt_log
+    from avid_rl.learning.stagewise import ATTEMPT_LOG
+
     start, reached, total = 0, 0, 0
-    for r in rows:
+    for r in read_attempt_log(run / "train" / ATTEMPT_LOG):
         stop = min(int(r["images"]), len(held))
         if r["stage"] == stage and not r["reverse"]:
             total += 1

@@ -20,12 +20,13 @@ import argparse
 import csv
 from pathlib import Path
 
-import imageio.v3 as iio
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from avid_rl.data.video import read_video  # noqa: E402
 
 
 def read_trial(eval_dir: Path, trial: int) -> tuple[np.ndarray, list[dict[str, str]]]:
@@ -37,7 +38,7 @@ def read_trial(eval_dir: Path, trial: int) -> tuple[np.ndarray, list[dict[str, s
         raise FileNotFoundError(f"{eval_dir} holds no recorded trial {trial} (need "
                                 f"{stem.name}.gif or .mp4 and {trace_csv.name}; only the "
                                 "first algorithm.eval.videos trials are recorded)")
-    frames = np.asarray(iio.imread(videos[0], index=None))[..., :3]
+    frames = read_video(videos[0]).numpy()
     with trace_csv.open(newline="") as f:
         rows = list(csv.DictReader(f))
     if len(frames) != len(rows) + 1:
