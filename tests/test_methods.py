@@ -22,7 +22,7 @@ from torchrl.envs import EnvBase
 
 from avid_rl import keys
 from avid_rl.data.storage import FrameDataset, save_frames
-from avid_rl.learning.evaluate import TrialResult
+from avid_rl.learning.evaluate import PROTOCOL_VERSION, TrialResult
 from avid_rl.methods import build_runner, run_method, wilson_interval
 from avid_rl.methods.common import (
     MethodRunner,
@@ -445,7 +445,7 @@ def test_two_methods_on_the_same_episodes_are_scored_identically(tmp_path: Path)
         runner = cls(assumptions=flags)
         out[cls.name] = runner.run(cfg, {}, tmp_path / cls.name,
                                    env_factory=lambda seed: ToyStageEnv(seed=seed))
-    assert out["bc"]["protocol"] == out["bco"]["protocol"] == 2
+    assert out["bc"]["protocol"] == out["bco"]["protocol"] == PROTOCOL_VERSION
     assert out["bc"]["successes"] == out["bco"]["successes"]
     assert sum(out["bc"]["successes"]) > 0  # the replay does reach stages: a real check
     rows = {name: list(csv.DictReader((tmp_path / name / "trials.csv").open()))

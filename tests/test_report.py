@@ -16,11 +16,14 @@ from avid_rl.learning.evaluate import (
     evaluate,
     evaluate_checkpoint,
     feedback_proportions,
+    format_stage_ends,
     format_table,
     plot_attempt_peaks,
     plot_feedback,
     read_attempt_log,
+    run_policy_trial,
     run_trial,
+    stage_end_counts,
     wilson_interval,
     write_video,
 )
@@ -152,6 +155,89 @@ def test_run_trial_is_strict_and_cumulative() -> None:
     world2, model2, clf2, planner2 = make_toy()
     t2 = run_trial(world2, model2, clf2, planner2, cfg, seed=1)
     assert t2.stages_passed == 3 and t2.stage_ok == [True, True, True]
+
+
+class _ScriptedLab:
+    """One stage, whose predicate holds from step ``holds_from`` on (and never before)."""
+
+    num_stages, action_dim = 1, 2
+
+    def __init__(self, holds_from: int) -> None:
+        self.holds_from, self.t = holds_from, 0
+
+    def _obs(self) -> tuple[torch.Tensor, dict]:
+        return torch.zeros(3, 8, 8, dtype=torch.uint8), {
+            "predicates": torch.tensor([self.t >= self.holds_from])}
+
+    def reset(self, seed: int) -> tuple[torch.Tensor, dict]:
+        self.t = 0
+        return self._obs()
+
+    def step(self, action: torch.Tensor, goal: int) -> tuple[torch.Tensor, dict]:
+        self.t += 1
+        return self._obs()
+
+
+class _ScriptedScores:
+    """A stage-aware policy that reads C_1 from a script (one value per frame scored)."""
+
+    def __init__(self, scores: list[float]) -> None:
+        self.scores = iter(scores)
+
+    def reset(self) -> None:
+        pass
+
+    def prob(self, pixels, state, stage: int) -> float:
+        return next(self.scores) if stage == 1 else 0.0
+
+    def act(self, pixels, state, stage: int) -> torch.Tensor:
+        return torch.zeros(2)
+
+
+@pytest.mark.parametrize("stop_at, passed, ends", [
+    ("peak", 1, [{"stopped, held": 1}]),        # the stop lands on the held frame (0.6)
+    ("first", 0, [{"stopped, never reached": 1}])])  # the first frame above alpha: too early
+def test_a_peak_stop_ends_the_stage_on_a_frame_that_reads_below_alpha(
+        stop_at: str, passed: int, ends: list[dict]) -> None:
+    """``peak`` stops on the first frame lower than the one before, which can read at or
+    below alpha; the evaluator must take that as the policy's "done" (leave the stage,
+    scored on that frame), not reset and try again as if C had never passed alpha."""
+    cfg = AlgorithmConfig(attempt_steps=10, stop_at=stop_at, alpha=0.8, progress=False)
+    policy = _ScriptedScores([0.1, 0.5, 0.9, 0.6] + [0.0] * 100)
+    t = run_policy_trial(_ScriptedLab(holds_from=3), policy, cfg, seed=0)
+    assert t.stages_passed == passed and t.tries == [1] and t.ends == ["stop"]
+    assert t.steps == (3 if stop_at == "peak" else 2)
+    counts = stage_end_counts([t], 1)
+    assert {k: v for k, v in counts[0].items() if v} == ends[0]
+
+
+def test_stage_ends_split_a_stages_failures_by_how_the_trial_left_it() -> None:
+    """The report's table: per stage entered, a stop on the goal, a false stop, a grasp
+    reached and lost, out of tries, unrecoverable; stages no trial entered are left out."""
+    def trial(passed: int, first: list[int], ends: list[str]) -> TrialResult:
+        return TrialResult(trial=0, seed=0, stages_passed=passed,
+                           stage_ok=[i < passed for i in range(3)], tries=[1] * len(ends),
+                           steps=9, unrecoverable=ends[-1] == "unrecoverable", wall_s=0.0,
+                           first_step=first, ends=ends)
+
+    trials = [trial(1, [4, -1, -1], ["stop", "stop"]),          # stage 2: a false stop
+              trial(0, [5, -1, -1], ["tries"]),                 # reached, lost, out of tries
+              trial(0, [-1, -1, -1], ["unrecoverable"]),
+              trial(0, [-1, -1, -1], ["stop"])]                 # stage 1: a false stop
+    counts = stage_end_counts(trials, 3)
+    assert counts[0]["stopped, held"] == 1 and counts[0]["stopped, never reached"] == 1
+    assert counts[0]["out of tries, reached but lost"] == 1 and counts[0]["unrecoverable"] == 1
+    assert counts[1]["stopped, never reached"] == 1 and sum(counts[1].values()) == 1
+    assert sum(counts[2].values()) == 0
+    result = EvalResult(num_stages=3, trials=trials, successes=[1, 0, 0],
+                        rates=[0.25, 0, 0], intervals=[(0, 1)] * 3, wall_s=0.0)
+    md = format_stage_ends(result)
+    assert "| stage 1 | stage 2 |" in md and "stage 3" not in md
+    assert "| stopped, never reached | 1 | 1 |" in md
+    no_stages = [TrialResult(trial=0, seed=0, stages_passed=1, stage_ok=[True], tries=[],
+                             steps=3, unrecoverable=False, wall_s=0.0, first_step=[2])]
+    assert format_stage_ends(EvalResult(num_stages=1, trials=no_stages, successes=[1],
+                                        rates=[1.0], intervals=[(0, 1)], wall_s=0.0)) == ""
 
 
 def test_a_trial_is_a_function_of_its_seed_not_of_the_trials_before_it() -> None:

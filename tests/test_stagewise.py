@@ -111,9 +111,10 @@ def test_an_attempt_stops_on_the_first_frame_above_alpha_or_past_the_peak(
         stop_at: str, steps_taken: int) -> None:
     scores = iter([0.1, 0.5, 0.85, 0.9, 0.95, 0.9, 0.99, 0.99])
     acted = []
-    highest, completed = mpc_segment(8, lambda: next(scores), lambda: acted.append(1) or True,
-                                     alpha=0.8, stop_at=stop_at)
-    assert completed and len(acted) == steps_taken  # "peak" stops on the 0.9 after 0.95
+    highest, completed, stopped = mpc_segment(8, lambda: next(scores),
+                                              lambda: acted.append(1) or True,
+                                              alpha=0.8, stop_at=stop_at)
+    assert completed and stopped and len(acted) == steps_taken  # "peak": the 0.9 after 0.95
     assert highest == (0.85 if stop_at == "first" else 0.95)
     with pytest.raises(ValueError, match="stop_at"):
         AlgorithmConfig(stop_at="top")
@@ -125,9 +126,13 @@ def test_twice_stops_on_two_frames_in_a_row_above_alpha_not_on_a_spike(
         stop_at: str, steps_taken: int, highest_seen: float) -> None:
     scores = iter([0.1, 0.85, 0.5, 0.9, 0.95, 0.9, 0.99, 0.99])  # one frame's spike at 0.85
     acted = []
-    highest, completed = mpc_segment(8, lambda: next(scores), lambda: acted.append(1) or True,
-                                     alpha=0.8, stop_at=stop_at)
-    assert completed and len(acted) == steps_taken and highest == highest_seen
+    highest, completed, stopped = mpc_segment(8, lambda: next(scores),
+                                              lambda: acted.append(1) or True,
+                                              alpha=0.8, stop_at=stop_at)
+    # "peak" stops on the 0.5 after the spike: below alpha, and still a stop
+    assert completed and stopped and len(acted) == steps_taken and highest == highest_seen
+    never = mpc_segment(3, lambda: 0.1, lambda: True, alpha=0.8, stop_at=stop_at)
+    assert never.completed and not never.stopped and never.highest == 0.1
     assert AlgorithmConfig(stop_at="twice").stop_at == "twice"
 
 
@@ -654,6 +659,23 @@ def test_query_peak_asks_about_the_attempts_best_frame_when_alpha_was_never_pass
         tr.close()
     with pytest.raises(ValueError, match="query_peak_above"):
         small_cfg(query_peak_above=0.9)  # alpha 0.8: above it the attempt asks anyway
+
+
+def test_an_attempt_that_stops_past_its_peak_asks_about_that_frame_below_alpha(
+        tmp_path) -> None:
+    """algorithm.stop_at=peak: the attempt stops on the first frame lower than the one
+    before (here 0.6 after 0.9); that stop is the robot's "done", so the person is asked
+    about that frame although it reads below alpha (0.8), and a "yes" moves on."""
+    world = make_toy()[0]
+    clf = ScriptedScores(world.num_stages, [0.2, 0.9, 0.6, 0.1, 0.1])
+    oracle = AnswerList([True])
+    tr = StageWiseTrainer(world, PointModel(), clf, ForwardPlanner(world.action_dim), oracle,
+                          small_cfg(stop_on_threshold=True, stop_at="peak", K=9),
+                          tmp_path / "run")
+    assert tr.run_attempt() == "success"
+    assert oracle.asked[0][:2] == (1, "attempt") and tr.stage == 2
+    assert clf.labelled[0] == ("pos", 1, pytest.approx(clf.seen[2], abs=1e-6))  # the 0.6
+    tr.close()
 
 
 @pytest.mark.parametrize("still_there", [True, False])

@@ -43,6 +43,7 @@ from avid_rl.learning.stagewise import (
     Env,
     Model,
     Planner,
+    Segment,
     classifier_prob,
     load_trained,
     mpc_segment,
@@ -71,10 +72,12 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
 
 TRIALS_FILE = "trials.csv"  # one row per trial, written by every evaluation
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 """The evaluation protocol's version, written into every ``results.json``. Bump it when the
 success rule or the trial layout changes: ``launch/aggregate.py`` refuses to pool runs
-written under another version. (1: two evaluators with different rules; 2: one rule.)"""
+written under another version. (1: two evaluators with different rules; 2: one rule;
+3: a stop rule's stop ends the stage whatever its frame reads, where 2 reset and retried
+after a ``peak`` stop on a frame at or below α; ``trials.csv`` says how each stage ended.)"""
 
 
 def advance_stage(reached: int, state: dict[str, Any]) -> int:
@@ -117,6 +120,9 @@ class TrialResult:
     unrecoverable: bool
     wall_s: float
     first_step: list[int] = field(default_factory=list)  # step stage i was reached, -1 never
+    # per stage attempted (stage-aware methods), how the policy left it: "stop" (its stop
+    # rule said done), "tries" (out of forward tries) or "unrecoverable"
+    ends: list[str] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
     # recorded trials: per step, the goal, C_goal on the frame it made (where the stop
     # test read it, else NaN), the stage reached and the predicates (beside the video)
@@ -129,6 +135,47 @@ def reached_counts(trials: list[TrialResult], num_stages: int) -> list[int]:
     there but does not stop there."""
     return [sum(bool(t.first_step) and t.first_step[i] >= 0 for t in trials)
             for i in range(num_stages)]
+
+
+STAGE_END_ROWS = ("stopped, held", "stopped, reached but lost", "stopped, never reached",
+                  "out of tries, held", "out of tries, reached but lost",
+                  "out of tries, never reached", "unrecoverable")
+"""How a trial left a stage: by its stop rule (C_stage said done) or out of forward tries,
+with the stage held on that frame, reached earlier and lost, or never reached at all (a
+stop there is a false stop); or in an unrecoverable state."""
+
+
+def stage_end_counts(trials: list[TrialResult], num_stages: int) -> list[dict[str, int]]:
+    """Per stage, the trials that entered it counted by :data:`STAGE_END_ROWS` (stage-aware
+    policies only: a trial without ``ends`` is not counted). This is what splits a stage's
+    failures into the reward's (false stops, missed grasps) and the planner's (never
+    reached)."""
+    counts = [dict.fromkeys(STAGE_END_ROWS, 0) for _ in range(num_stages)]
+    for t in trials:
+        for i, end in enumerate(t.ends[:num_stages]):
+            if end == "unrecoverable":
+                row = end
+            else:
+                held = t.stages_passed > i
+                reached = bool(t.first_step) and t.first_step[i] >= 0
+                how = "held" if held else "reached but lost" if reached else "never reached"
+                row = f"{'stopped' if end == 'stop' else 'out of tries'}, {how}"
+            counts[i][row] += 1
+    return counts
+
+
+def format_stage_ends(result: EvalResult) -> str:
+    """:func:`stage_end_counts` as a markdown table (a row per way out, a column per stage
+    some trial entered); "" when no trial recorded how it left a stage."""
+    counts = stage_end_counts(result.trials, result.num_stages)
+    entered = [i for i, c in enumerate(counts) if sum(c.values())]
+    if not entered:
+        return ""
+    lines = ["| how the stage was left | " + " | ".join(f"stage {i + 1}" for i in entered)
+             + " |", "|---|" + "---|" * len(entered)]
+    lines += [f"| {row} | " + " | ".join(str(counts[i][row]) for i in entered) + " |"
+              for row in STAGE_END_ROWS]
+    return "\n".join(lines) + "\n"
 
 
 @dataclass
@@ -157,6 +204,7 @@ class EvalResult:
         return {"num_stages": self.num_stages, "n_trials": len(self.trials),
                 "successes": self.successes, "rates": self.rates, "reached": self.reached,
                 "intervals": [list(iv) for iv in self.intervals], "wall_s": self.wall_s,
+                "stage_ends": stage_end_counts(self.trials, self.num_stages),
                 "training": self.training, "settings": self.settings, "files": self.files,
                 "trials": [{k: v for k, v in asdict(t).items() if k not in ("frames", "trace")}
                            for t in self.trials]}
@@ -296,14 +344,14 @@ def _policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int
             trace[-1]["score"] = p
         return p
 
-    def mpc(goal: int, n: int) -> bool:
+    def mpc(goal: int, n: int) -> Segment:
         policy.reset()
-        _, completed = mpc_segment(n, lambda: scored(goal),
-                                   lambda: step(goal), cfg.alpha, cfg.stop_on_threshold,
-                                   track_highest=False, stop_at=cfg.stop_rule(goal))
-        return completed
+        return mpc_segment(n, lambda: scored(goal), lambda: step(goal), cfg.alpha,
+                           cfg.stop_on_threshold, track_highest=False,
+                           stop_at=cfg.stop_rule(goal))
 
     tries: list[int] = []
+    ends: list[str] = []
     passed = 0
     if not stage_aware:
         policy.reset()
@@ -314,23 +362,25 @@ def _policy_trial(env: Env, policy: StagePolicy, cfg: AlgorithmConfig, seed: int
             else max(0, reached - 1)
     else:
         for stage in range(1, S + 1):
-            used = 0
+            used, end = 0, "tries"
             for used in range(1, max_tries + 1):
-                if not mpc(stage, cfg.attempt_steps):
+                segment = mpc(stage, cfg.attempt_steps)
+                if not segment.completed:
                     break
-                prob = scored(stage)
-                if prob > cfg.alpha or used == max_tries:
+                if segment.stopped or scored(stage) > cfg.alpha:
+                    end = "stop"
                     break
-                if not mpc(stage - 1, reset_steps):
+                if used == max_tries or not mpc(stage - 1, reset_steps).completed:
                     break
             tries.append(used)
+            ends.append("unrecoverable" if unrecoverable else end)
             if unrecoverable or reached < stage or not holds_now(current[1], stage):
                 break
             passed = stage
     return TrialResult(trial=trial, seed=seed, stages_passed=passed,
                        stage_ok=[i < passed for i in range(S)], tries=tries, steps=steps,
                        unrecoverable=unrecoverable, wall_s=time.monotonic() - t0,
-                       first_step=first, frames=frames, trace=trace)
+                       first_step=first, ends=ends, frames=frames, trace=trace)
 
 
 def run_trial(env: Env, model: Model, classifiers: Classifiers, planner: Planner,
@@ -444,7 +494,8 @@ def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> 
     """The one ``trials.csv`` layout, for every method (written atomically)."""
     stages = range(1, num_stages + 1)
     cols = ["trial", "seed", "stages_passed", *[f"stage{s}" for s in stages],
-            *[f"first_step{s}" for s in stages], "tries", "steps", "unrecoverable", "wall_s"]
+            *[f"first_step{s}" for s in stages], "tries", "ends", "steps", "unrecoverable",
+            "wall_s"]
 
     def write(tmp: Path) -> None:
         with tmp.open("w", newline="") as f:
@@ -453,7 +504,7 @@ def write_trials_csv(trials: list[TrialResult], num_stages: int, path: Path) -> 
             for t in trials:
                 first = t.first_step or [-1] * num_stages
                 w.writerow([t.trial, t.seed, t.stages_passed, *[int(x) for x in t.stage_ok],
-                            *first, " ".join(map(str, t.tries)), t.steps,
+                            *first, " ".join(map(str, t.tries)), " ".join(t.ends), t.steps,
                             int(t.unrecoverable), f"{t.wall_s:.3f}"])
 
     return atomic_write(path, write)

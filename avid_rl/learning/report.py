@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from avid_rl.files import atomic_write_text
-from avid_rl.learning.evaluate import EvalResult, format_table
+from avid_rl.learning.evaluate import EvalResult, format_stage_ends, format_table
 
 
 def _rel(path: str | os.PathLike, base: Path) -> str:
@@ -44,6 +44,10 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
               f"unrecoverable trials: {sum(t.unrecoverable for t in result.trials)}. "
               f"Reached at some step, held or not when left (per stage): "
               f"{', '.join(map(str, result.reached))}.", ""]
+    ends = format_stage_ends(result)
+    if ends:
+        lines += ["How each trial left each stage it entered (a stop on a stage never reached "
+                  "is a false stop of its classifier):", "", ends]
     lines += ["## Supervision and data used in training", "",
               "| quantity | value |", "|---|---|"]
     presses = tr.get("queries")

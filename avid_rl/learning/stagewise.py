@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -365,9 +365,18 @@ DERIVED_KEYS = (keys.LATENT, keys.REWARD)
 STOP_AT = ("first", "peak", "twice")
 
 
+class Segment(NamedTuple):
+    """How an MPC segment ended (:func:`mpc_segment`)."""
+
+    highest: float   # the highest C_goal seen on the frames it planned from
+    completed: bool  # False: ``act`` ended it (an unrecoverable state at evaluation)
+    stopped: bool    # its stop rule fired: the robot says "done" here, whatever C_goal
+                     # reads on this frame (``peak`` stops on a frame lower than the last)
+
+
 def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], alpha: float,
                 stop_on_threshold: bool = True, track_highest: bool = True,
-                stop_at: str = "first") -> tuple[float, bool]:
+                stop_at: str = "first") -> Segment:
     """The MPC segment that Algorithm 1 and the evaluation both run: up to ``steps`` env
     steps towards one goal. Before each step ``prob()`` scores the current frame with C_goal;
     once it is above ``alpha`` (with ``stop_on_threshold``) the segment stops early: on that
@@ -376,9 +385,12 @@ def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], 
     calls done); with ``"twice"``, on the second frame in a row above ``alpha`` (one
     frame's spike, a gripper passing in front of the goal, does not end the segment).
     ``act()`` plans, executes one action and returns False when the segment must end (an
-    unrecoverable state at evaluation). Returns (the highest C_goal seen on the
-    frames it planned from, False if ``act`` ended it). Without ``stop_on_threshold`` and
-    ``track_highest`` the frames are not scored at all (evaluation needs no diagnostic)."""
+    unrecoverable state at evaluation). Returns a :class:`Segment`. Its ``stopped`` is what
+    a caller must read to know the rule fired: the frame ``peak`` stops on can read at or
+    below ``alpha``, so testing that frame against ``alpha`` again would take the stop
+    back. The segment's last frame (after its last action) is not scored here. Without
+    ``stop_on_threshold`` and ``track_highest`` the frames are not scored at all
+    (evaluation needs no diagnostic)."""
     if stop_at not in STOP_AT:
         raise ValueError(f"stop_at must be one of {STOP_AT}, got {stop_at!r}")
     highest, previous, armed = 0.0, None, False
@@ -389,15 +401,15 @@ def mpc_segment(steps: int, prob: Callable[[], float], act: Callable[[], bool], 
             if stop_on_threshold:
                 if stop_at == "twice":
                     if p > alpha and previous is not None and previous > alpha:
-                        return highest, True
+                        return Segment(highest, True, True)
                 else:
                     armed = armed or p > alpha
                     if armed and (stop_at == "first" or (previous is not None and p < previous)):
-                        return highest, True
+                        return Segment(highest, True, True)
             previous = p
         if not act():
-            return highest, False
-    return highest, True
+            return Segment(highest, False, False)
+    return Segment(highest, True, False)
 
 
 def _state_td(state: dict[str, Any]) -> TensorDict:
@@ -587,13 +599,13 @@ class StageWiseTrainer:
         prob = highest = float("nan")
         self._peak = None
         try:
-            highest = self._mpc(goal, cfg.attempt_steps, track_peak=True,
+            segment = self._mpc(goal, cfg.attempt_steps, track_peak=True,
                                 alpha=cfg.ask_threshold)
             c["attempts"] += 1
             prob = self._prob_current(goal)
             self._note_peak(prob)
-            highest = max(highest, prob)
-            if prob > cfg.ask_threshold:
+            highest = max(segment.highest, prob)
+            if segment.stopped or prob > cfg.ask_threshold:
                 success = self._query(goal, attempt_index, prob, "attempt")
                 if success:
                     outcome = "success"
@@ -684,12 +696,12 @@ class StageWiseTrainer:
         return classifier_prob(self.classifiers, self._latent_current(), stage)
 
     def _mpc(self, goal: int, steps: int, track_peak: bool = False,
-             alpha: float | None = None) -> float:
+             alpha: float | None = None) -> Segment:
         """MPC-CEM towards ``goal`` with log C_goal as reward; every transition is recorded.
 
-        Stops where C_goal passes ``alpha`` (None: ``cfg.alpha``). Returns the highest
-        C_goal seen on the frames it planned from (a diagnostic); ``track_peak`` keeps that
-        frame too (``query_peak_above``)."""
+        Stops where C_goal passes ``alpha`` (None: ``cfg.alpha``) by the stage's stop rule.
+        Returns the :class:`Segment` (its highest C_goal is a diagnostic); ``track_peak``
+        keeps that highest frame too (``query_peak_above``)."""
         self.planner.reset()
 
         def prob() -> float:
@@ -704,10 +716,8 @@ class StageWiseTrainer:
             self._env_step(action, goal)  # an unrecoverable state raises _Intervention
             return True
 
-        highest, _ = mpc_segment(steps, prob, act,
-                                 self.cfg.alpha if alpha is None else alpha,
-                                 self.cfg.stop_on_threshold, stop_at=self.cfg.stop_rule(goal))
-        return highest
+        return mpc_segment(steps, prob, act, self.cfg.alpha if alpha is None else alpha,
+                           self.cfg.stop_on_threshold, stop_at=self.cfg.stop_rule(goal))
 
     def _note_peak(self, prob: float) -> None:
         """Keep the current frame if it is the attempt's highest C_goal so far."""
