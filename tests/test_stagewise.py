@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -15,6 +16,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from avid_rl import keys
 from avid_rl.data.storage import load_frames
 from avid_rl.learning.explore import query_schedule
 from avid_rl.learning.oracles import FeedbackOracle, NoisyOracle, SimOracle
@@ -32,6 +34,7 @@ from avid_rl.testing.toy import (
     KernelClassifiers,
     LineSearchPlanner,
     PointModel,
+    PointWorld,
     make_toy,
     point_latent,
 )
@@ -659,6 +662,32 @@ def test_query_peak_asks_about_the_attempts_best_frame_when_alpha_was_never_pass
         tr.close()
     with pytest.raises(ValueError, match="query_peak_above"):
         small_cfg(query_peak_above=0.9)  # alpha 0.8: above it the attempt asks anyway
+
+
+class PlannerRewardWorld(PointWorld):
+    """Writes the planner's reward into every observation, as AVID's TorchRL chain does
+    (``ClassifierReward``: log C of the reward's head), here a low one (C = 0.05)."""
+
+    def _obs(self):
+        pixels, state = super()._obs()
+        return pixels, {**state, keys.REWARD: torch.tensor([math.log(0.05)])}
+
+
+def test_the_loop_tests_alpha_on_the_classifiers_score_not_on_the_planners_reward(
+        tmp_path) -> None:
+    """With success heads the planner's reward (the soft head, which soft approach labels
+    keep under alpha at the goal) and the score alpha is tested on (the success head)
+    differ. The loop's stop and question must read the latter, as the evaluation does:
+    here the env's reward says 0.05 throughout, the classifiers' score 0.9 on frame 2."""
+    world = PlannerRewardWorld()
+    clf = ScriptedScores(world.num_stages, [0.2, 0.9, 0.3, 0.3, 0.3])
+    oracle = AnswerList([True])
+    tr = StageWiseTrainer(world, PointModel(), clf, ForwardPlanner(world.action_dim), oracle,
+                          small_cfg(stop_on_threshold=True, K=9), tmp_path / "run")
+    assert tr.run_attempt() == "success"
+    assert oracle.asked[0][:2] == (1, "attempt") and tr.stage == 2
+    assert attempt_log(tr)[0]["max_prob"] == pytest.approx(0.9)
+    tr.close()
 
 
 def test_an_attempt_that_stops_past_its_peak_asks_about_that_frame_below_alpha(

@@ -688,11 +688,10 @@ class StageWiseTrainer:
         return observed_latent(self.model, pixels, state, fresh=self._obs_fresh)
 
     def _prob_current(self, stage: int) -> float:
-        """C_stage of the current frame: the env's reward (log C_goal, by its
-        ``ClassifierReward``) when it scored this very stage with the current classifiers."""
-        reward = self._current[1].get(keys.REWARD)
-        if reward is not None and self._obs_fresh and stage == self._current_goal:
-            return float(torch.as_tensor(reward).reshape(-1)[0].exp())
+        """C_stage of the current frame, what alpha is tested against (the success head
+        where there are separate ones, as at evaluation). Never the env's reward: that is
+        the planner's log C (``classifier.build.reward``, the soft head by default), which
+        soft approach labels keep under alpha at the goal."""
         return classifier_prob(self.classifiers, self._latent_current(), stage)
 
     def _mpc(self, goal: int, steps: int, track_peak: bool = False,
