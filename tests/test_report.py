@@ -20,6 +20,7 @@ from avid_rl.learning.evaluate import (
     format_table,
     plot_attempt_peaks,
     plot_feedback,
+    plot_stage_ends,
     read_attempt_log,
     run_policy_trial,
     run_trial,
@@ -211,7 +212,7 @@ def test_a_peak_stop_ends_the_stage_on_a_frame_that_reads_below_alpha(
     assert {k: v for k, v in counts[0].items() if v} == ends[0]
 
 
-def test_stage_ends_split_a_stages_failures_by_how_the_trial_left_it() -> None:
+def test_stage_ends_split_a_stages_failures_by_how_the_trial_left_it(tmp_path) -> None:
     """The report's table: per stage entered, a stop on the goal, a false stop, a grasp
     reached and lost, out of tries, unrecoverable; stages no trial entered are left out."""
     def trial(passed: int, first: list[int], ends: list[str]) -> TrialResult:
@@ -234,6 +235,12 @@ def test_stage_ends_split_a_stages_failures_by_how_the_trial_left_it() -> None:
     md = format_stage_ends(result)
     assert "| stage 1 | stage 2 |" in md and "stage 3" not in md
     assert "| stopped, never reached | 1 | 1 |" in md
+    one = iio.imread(plot_stage_ends({"": counts}, tmp_path / "one.png"))
+    two = iio.imread(plot_stage_ends({"a": counts, "b": stage_end_counts(trials[3:], 3)},
+                                     tmp_path / "two.png"))
+    assert two.shape[0] > one.shape[0] and one.std() > 10  # two stages, two bars a panel
+    with pytest.raises(ValueError, match="entered a stage"):
+        plot_stage_ends({"a": stage_end_counts([], 3)}, tmp_path / "none.png")
     no_stages = [TrialResult(trial=0, seed=0, stages_passed=1, stage_ok=[True], tries=[],
                              steps=3, unrecoverable=False, wall_s=0.0, first_step=[2])]
     assert format_stage_ends(EvalResult(num_stages=1, trials=no_stages, successes=[1],

@@ -440,6 +440,10 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                         settings=dict(settings or {}))
     result.files["trials_csv"] = str(write_trials_csv(trials, S, out / TRIALS_FILE))
     result.files["table_md"] = str(write_table(result, out / "table.md", task=task))
+    ends = stage_end_counts(trials, S)
+    if any(sum(c.values()) for c in ends):
+        result.files["stage_ends_png"] = str(plot_stage_ends({"": ends},
+                                                             out / "stage_ends.png"))
     for t in trials:
         if t.frames:
             path = out / f"trial_{t.trial:02d}.{ev.video_format}"
@@ -624,6 +628,51 @@ def plot_attempt_peaks(runs: dict[str, list[dict[str, Any]]], path: str | os.Pat
     axes[0, 0].set_title(title, fontsize=10)
     axes[-1, 0].set_xlabel("forward attempt at the stage")
     fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+_END_COLOURS = ("#2e7d32", "#ef9a9a", "#c62828", "#81c784", "#ffcc80", "#9e9e9e", "#424242")
+
+
+def plot_stage_ends(runs: dict[str, list[dict[str, int]]], path: str | os.PathLike,
+                    title: str = "How the trials left each stage") -> Path:
+    """:func:`stage_end_counts` as pictures: a panel per stage some run entered, a bar per
+    run (label), split by :data:`STAGE_END_ROWS` (greens: held; reds: a stop that was not;
+    grey: never reached in the tries; black: unrecoverable)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = sorted({i for counts in runs.values() for i, c in enumerate(counts)
+                     if sum(c.values())})
+    if not stages:
+        raise ValueError("plot_stage_ends got no trial that entered a stage")
+    fig, axes = plt.subplots(len(stages), 1, figsize=(7.5, 0.6 + 0.45 * len(runs) * len(stages)
+                                                       + 0.5 * len(stages)),
+                             dpi=110, squeeze=False)
+    labels = list(runs)
+    for ax, stage in zip(axes[:, 0], stages, strict=True):
+        left = np.zeros(len(labels))
+        for row, colour in zip(STAGE_END_ROWS, _END_COLOURS, strict=True):
+            width = np.array([runs[k][stage][row] if stage < len(runs[k]) else 0
+                              for k in labels], dtype=float)
+            ax.barh(np.arange(len(labels)), width, left=left, color=colour,
+                    label=row if stage == stages[0] else None)
+            for y, (x0, w) in enumerate(zip(left, width, strict=True)):
+                if w:
+                    ax.text(x0 + w / 2, y, f"{int(w)}", ha="center", va="center", fontsize=7)
+            left += width
+        ax.set_yticks(np.arange(len(labels)), [k or "trials" for k in labels], fontsize=8)
+        ax.invert_yaxis()
+        ax.set_ylabel(f"stage {stage + 1}")
+    axes[-1, 0].set_xlabel("trials that entered the stage")
+    axes[0, 0].set_title(title, fontsize=10)
+    fig.legend(fontsize=7, loc="lower center", ncol=4, bbox_to_anchor=(0.5, 0.0))
+    fig.tight_layout(rect=(0, 0.1 if len(stages) > 1 else 0.22, 1, 1))
     path = Path(path)
     fig.savefig(path)
     plt.close(fig)

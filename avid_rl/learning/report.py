@@ -48,6 +48,9 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
     if ends:
         lines += ["How each trial left each stage it entered (a stop on a stage never reached "
                   "is a false stop of its classifier):", "", ends]
+        if "stage_ends_png" in result.files:
+            lines += [f"![how the trials left each stage]"
+                      f"({_rel(result.files['stage_ends_png'], run_dir)})", ""]
     lines += ["## Supervision and data used in training", "",
               "| quantity | value |", "|---|---|"]
     presses = tr.get("queries")
