@@ -651,9 +651,8 @@ def plot_stage_ends(runs: dict[str, list[dict[str, int]]], path: str | os.PathLi
                      if sum(c.values())})
     if not stages:
         raise ValueError("plot_stage_ends got no trial that entered a stage")
-    fig, axes = plt.subplots(len(stages), 1, figsize=(7.5, 0.6 + 0.45 * len(runs) * len(stages)
-                                                       + 0.5 * len(stages)),
-                             dpi=110, squeeze=False)
+    height = 1.3 + 0.35 * len(runs) * len(stages) + 0.6 * len(stages)  # inches
+    fig, axes = plt.subplots(len(stages), 1, figsize=(7.5, height), dpi=110, squeeze=False)
     labels = list(runs)
     for ax, stage in zip(axes[:, 0], stages, strict=True):
         left = np.zeros(len(labels))
@@ -672,7 +671,7 @@ def plot_stage_ends(runs: dict[str, list[dict[str, int]]], path: str | os.PathLi
     axes[-1, 0].set_xlabel("trials that entered the stage")
     axes[0, 0].set_title(title, fontsize=10)
     fig.legend(fontsize=7, loc="lower center", ncol=4, bbox_to_anchor=(0.5, 0.0))
-    fig.tight_layout(rect=(0, 0.1 if len(stages) > 1 else 0.22, 1, 1))
+    fig.tight_layout(rect=(0, 0.55 / height, 1, 1))  # the legend's half inch below
     path = Path(path)
     fig.savefig(path)
     plt.close(fig)
