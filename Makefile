@@ -23,7 +23,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check avid_rl tests benchmarks launch
 	$(BIN)/lint-imports
-	$(BIN)/mkdocs build --strict --quiet --site-dir $$(mktemp -d)
+	$(BIN)/mkdocs build --strict --site-dir $$(mktemp -d)  # no --quiet: it hides the warnings strict counts
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/python -m pytest
 
 # the documentation site, API reference from the docstrings included, into site/
