@@ -18,8 +18,10 @@ from avid_rl.learning.evaluate import (
     feedback_proportions,
     format_stage_ends,
     format_table,
+    label_grid,
     plot_attempt_peaks,
     plot_feedback,
+    plot_labels,
     plot_stage_ends,
     read_attempt_log,
     run_policy_trial,
@@ -124,6 +126,25 @@ def test_attempt_peaks_plot_marks_the_answers_given_at_an_attempts_peak(tmp_path
     assert plain.shape == marked.shape and not np.array_equal(plain, marked)
     elsewhere = [dict(asked[0], attempt=9)]
     assert np.array_equal(plain, draw("elsewhere.png", elsewhere))
+
+
+def test_labels_picture_frames_each_answer_in_its_colour_one_panel_per_stage(
+        tmp_path) -> None:
+    yes = np.full((2, 8, 8, 3), 100, np.uint8)
+    no = np.full((5, 8, 8, 3), 200, np.uint8)
+    grid = label_grid(list(no), positive=False, columns=3, border=2)
+    assert grid.shape == (2 * 12, 3 * 12, 3) and grid.dtype == np.uint8
+    assert tuple(grid[0, 0]) == (198, 40, 40) and tuple(grid[6, 6]) == (200, 200, 200)
+    assert (grid[12:, 24:] == 255).all()  # the sixth cell of two rows of three is blank
+    assert tuple(label_grid(list(yes), positive=True)[0, 0]) == (46, 125, 50)
+    both = iio.imread(plot_labels({1: torch.from_numpy(yes)}, {"1": no, 2: no[:1]},
+                                  tmp_path / "both.png"))
+    one = iio.imread(plot_labels({1: yes}, {}, tmp_path / "one.png"))
+    assert both.shape[0] > one.shape[0]  # a second stage's panel, and the "no" rows
+    with pytest.raises(ValueError, match="no labelled images"):
+        plot_labels({1: []}, {}, tmp_path / "none.png")
+    with pytest.raises(ValueError, match=r"\[H, W, 3\]"):
+        label_grid([np.zeros((8, 8), np.uint8)], positive=True)
 
 
 def test_write_video_gif_and_mp4(tmp_path) -> None:
@@ -291,7 +312,7 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     assert [r["seed"] for r in rows] == ["500", "501", "502", "503"]
     assert rows[0]["stages_passed"] == "3" and rows[0]["stage3"] == "1"
     assert {"video_0", "video_1", "trace_0", "feedback_png", "queries_csv",
-            "attempt_peaks_png"} <= set(res.files)
+            "attempt_peaks_png", "labels_png"} <= set(res.files)
     trace = list(csv.DictReader((run / "eval" / "trial_00_trace.csv").open()))
     assert trace[0]["step"] == "1" and trace[-1]["reached"] == "3"
     saved = json.loads((run / "eval" / "eval.json").read_text())
@@ -302,10 +323,10 @@ def test_train_evaluate_report_end_to_end(tmp_path) -> None:
     assert "| Human Demos | AVID (ours) | 100% [51, 100]" in text
     assert f"| feedback queries (key presses) | {summary['queries']} (success " in text
     assert "](eval/feedback.png)" in text and "](eval/trial_00.gif)" in text
-    assert "](eval/attempt_peaks.png)" in text
+    assert "](eval/attempt_peaks.png)" in text and "](eval/labels.png)" in text
     assert f"| online images | {summary['online_images']} |" in text
-    for link in ("eval/feedback.png", "eval/attempt_peaks.png", "eval/trial_01.gif",
-                 "eval/trials.csv"):
+    for link in ("eval/feedback.png", "eval/attempt_peaks.png", "eval/labels.png",
+                 "eval/trial_01.gif", "eval/trials.csv"):
         assert (run / link).is_file()
 
     # eval-only from the checkpoint, into fresh (untrained) components

@@ -33,7 +33,7 @@ import torch
 from tqdm.auto import tqdm
 
 from avid_rl.data.collect import SHUT_CLOSURE
-from avid_rl.files import atomic_write
+from avid_rl.files import CHECKPOINT, atomic_write, load_checkpoint, save_figure
 from avid_rl.learning.oracles import read_query_log, write_query_csv
 from avid_rl.learning.stagewise import (
     ATTEMPT_LOG,
@@ -462,6 +462,12 @@ def evaluate_policy(env: Env, policy: StagePolicy, cfg: AlgorithmConfig,
                 {"": peaks}, out / "attempt_peaks.png", alpha=cfg.alpha,
                 queries={"": records}))
         result.files["queries_csv"] = str(write_query_csv(records, out / "queries.csv"))
+    if run_dir is not None and (Path(run_dir) / CHECKPOINT).is_file():
+        ck = load_checkpoint(Path(run_dir) / CHECKPOINT, "trainer checkpoint")
+        goals, negatives = ck.get("goal_images", {}), ck.get("negative_images", {})
+        if any(len(v) for v in [*goals.values(), *negatives.values()]):
+            result.files["labels_png"] = str(plot_labels(goals, negatives,
+                                                         out / "labels.png"))
     (out / "eval.json").write_text(json.dumps(result.to_json(), indent=2, default=str))
     result.files["eval_json"] = str(out / "eval.json")
     return result
@@ -760,4 +766,78 @@ def write_video(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 10
         imageio.mimsave(path, list(arr), fps=fps, macro_block_size=1)
     else:
         raise ValueError(f"video format must be .gif or .mp4, got {path.suffix!r}")
+    return path
+
+
+_LABEL_BORDERS = {True: (46, 125, 50), False: (198, 40, 40)}  # "yes" green, "no" red
+
+
+def label_grid(images: list[np.ndarray], positive: bool, columns: int = 12,
+               border: int = 2) -> np.ndarray:
+    """uint8 [H', W', 3]: ``images`` (uint8 [H, W, 3]) in rows of ``columns``, each framed
+    green (a "yes": a goal image) or red (a "no": a labelled negative)."""
+    if not images:
+        raise ValueError("label_grid got no images")
+    colour = np.array(_LABEL_BORDERS[positive], dtype=np.uint8)
+    tiles = []
+    for im in images:
+        im = np.asarray(im, dtype=np.uint8)
+        if im.ndim != 3 or im.shape[-1] != 3:
+            raise ValueError(f"label_grid takes uint8 [H, W, 3] images, got {im.shape}")
+        tile = np.empty((im.shape[0] + 2 * border, im.shape[1] + 2 * border, 3), np.uint8)
+        tile[:] = colour
+        tile[border:border + im.shape[0], border:border + im.shape[1]] = im
+        tiles.append(tile)
+    blank = np.full_like(tiles[0], 255)
+    tiles += [blank] * (-len(tiles) % columns)
+    rows = [np.concatenate(tiles[i:i + columns], axis=1) for i in range(0, len(tiles), columns)]
+    return np.concatenate(rows, axis=0)
+
+
+def plot_labels(goal_images: dict[Any, Any], negative_images: dict[Any, Any],
+                path: str | os.PathLike, last: int = 24, columns: int = 12) -> Path:
+    """The frames the person labelled, one panel per stage: the goal images ("yes",
+    green) and labelled negatives ("no", red) Algorithm 1 added to C_stage, the last
+    ``last`` of each in the order answered. Fig. 5 counts the answers; this shows what
+    they were about (a "no" on closed fingers beside the cup is not one on an empty
+    table). ``*_images``: stage -> uint8 [N, H, W, 3] (a tensor or a list of frames)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def frames(store: dict[Any, Any], stage: int) -> list[np.ndarray]:
+        v = store.get(stage, store.get(str(stage), []))
+        return [np.asarray(f, dtype=np.uint8) for f in list(v)]
+
+    stages = sorted({int(s) for s in [*goal_images, *negative_images]})
+    stages = [s for s in stages if frames(goal_images, s) or frames(negative_images, s)]
+    if not stages:
+        raise ValueError("plot_labels got no labelled images")
+    panels = []
+    for stage in stages:
+        yes, no = frames(goal_images, stage), frames(negative_images, stage)
+        blocks = [label_grid(ims[-last:], positive, columns=min(columns, len(ims[-last:])))
+                  for positive, ims in ((True, yes), (False, no)) if ims]
+        width = max(b.shape[1] for b in blocks)
+        gap = np.full((4, width, 3), 255, np.uint8)
+        parts = [np.pad(b, ((0, 0), (0, width - b.shape[1]), (0, 0)), constant_values=255)
+                 for b in blocks]
+        grid = np.concatenate([x for b in parts for x in (b, gap)][:-1], axis=0)
+        shown = (f" (the last {last})" if max(len(yes), len(no)) > last else "")
+        panels.append((grid, f"C_{stage}: {len(yes)} yes (green), {len(no)} no (red){shown}"))
+    heights = [g.shape[0] for g, _ in panels]
+    width_px = max(g.shape[1] for g, _ in panels)
+    fig, axes = plt.subplots(len(panels), 1, dpi=100, squeeze=False,
+                             figsize=(max(4.0, 2 * width_px / 100),
+                                      sum(2 * h / 100 + 0.35 for h in heights)),
+                             gridspec_kw={"height_ratios": heights})
+    for ax, (grid, title) in zip(axes[:, 0], panels, strict=True):
+        ax.imshow(grid, interpolation="nearest")
+        ax.set_title(title, fontsize=9, loc="left")
+        ax.axis("off")
+    fig.tight_layout()
+    path = Path(path)
+    save_figure(fig, path)
+    plt.close(fig)
     return path

@@ -81,6 +81,11 @@ def write_report(run_dir: str | os.PathLike, result: EvalResult, task: str = "ta
         lines += [f"![highest goal score per attempt]({_rel(files['attempt_peaks_png'], run_dir)})",
                   "", "The highest goal-classifier score each forward attempt reached, per stage "
                   "(dotted: α): below α the loop asks nothing.", ""]
+    if "labels_png" in files:
+        lines += [f"![the frames the person labelled]({_rel(files['labels_png'], run_dir)})",
+                  "", "The frames the person labelled, per stage (the last of each kind): "
+                  "green, a \"yes\" (a goal image of C_stage); red, a \"no\" (a labelled "
+                  "negative).", ""]
     videos = sorted(k for k in files if k.startswith("video_"))
     if videos:
         lines += ["## Rollouts", ""]
